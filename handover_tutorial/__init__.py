@@ -1,0 +1,20 @@
+"""handover_tutorial: learning dynamic robot-to-human object handover from human feedback, in PyBullet.
+
+A teaching rebuild of Kupcsik, Hsu and Lee, "Learning Dynamic Robot-to-Human Object Handover from Human
+Feedback" (ISRR 2015). Parts:
+
+- :mod:`handover_tutorial.sim`: the simulated handover (PyBullet), one episode at a time;
+- :mod:`handover_tutorial.feedback`: feedback records, the simulated rater, the feedback log, the rating widget;
+- :mod:`handover_tutorial.learn`: GP latent reward, the contextual policy, C-REPS, the learning loop (arrays only);
+- :mod:`handover_tutorial.experiment`: the paper's experiment, wiring the three together.
+"""
+
+import os
+
+__version__ = "0.1.0"
+
+#: True when the test runner asks for short settings (``HANDOVER_TUTORIAL_TEST=1``). Notebooks use it as
+#: ``n_updates = 10 if not TEST_MODE else 2`` so that every chapter executes quickly under test.
+TEST_MODE = os.environ.get("HANDOVER_TUTORIAL_TEST", "").strip().lower() in {"1", "true", "yes", "on"}
+
+__all__ = ["TEST_MODE", "__version__"]

@@ -1,0 +1,3 @@
+from handover_tutorial.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Checks behind the chapters' exercises: they look the student's function up and call it with their own inputs."""

@@ -1,0 +1,188 @@
+"""The 7 controller parameters ω of the handover skill, in one place.
+
+The paper (Sec. 3.2 and 4.1) tunes, in this order: one rotational stiffness for all three axes, the three
+translational stiffnesses in the hand frame, the slope of the finger-position law, and the minimal and maximal
+tracking distances of the trajectory generator. The policy, the GP and C-REPS work in the paper's units (the
+numbers printed in the paper); the simulator converts to SI at its edge with :func:`to_si`.
+
+Chapter 4 ("One handover") and chapter 7 (C-REPS) use these tables.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Parameter:
+    name: str
+    unit: str  # the paper's unit
+    si_unit: str
+    to_si: float  # multiply a value in the paper's unit by this to get SI
+    initial_mean: float  # paper, Sec. 4.1
+    initial_std: float  # paper, Sec. 4.1 (the square root of the diagonal of Σ)
+    low: float  # safe bounds: policy samples are clipped to [low, high]
+    high: float
+    hard_low: float  # physically meaningful range accepted by the simulator (outside it: ValueError)
+    hard_high: float
+    hard_low_inclusive: bool
+    description: str
+
+
+PARAMETERS: tuple[Parameter, ...] = (
+    Parameter("stiffness_rot", "Nm/rad", "Nm/rad", 1.0, 2.75, 0.5, 0.5, 5.0, 0.0, 50.0, False,
+              "rotational stiffness of the impedance controller, the same for all three axes"),
+    Parameter("stiffness_x", "N/m", "N/m", 1.0, 275.0, 50.0, 50.0, 500.0, 0.0, 5000.0, False,
+              "translational stiffness along x of the hand frame (the direction the person comes from)"),
+    Parameter("stiffness_y", "N/m", "N/m", 1.0, 450.0, 75.0, 100.0, 800.0, 0.0, 5000.0, False,
+              "translational stiffness along y of the hand frame (the axis that carries the weight)"),
+    Parameter("stiffness_z", "N/m", "N/m", 1.0, 275.0, 50.0, 50.0, 500.0, 0.0, 5000.0, False,
+              "translational stiffness along z of the hand frame"),
+    Parameter("finger_slope", "counts/N", "counts/N", 1.0, 2.5, 0.5, 0.0, 7.0, 0.0, 50.0, True,
+              "slope m of the finger-position law f_pos = f_min + m·F_l (Robotiq counts per newton)"),
+    Parameter("d_min", "mm", "m", 1e-3, 200.0, 50.0, 100.0, 300.0, 0.0, 1500.0, False,
+              "below this hand distance vision is ignored and the hand's motion is extrapolated"),
+    Parameter("d_max", "mm", "m", 1e-3, 600.0, 150.0, 300.0, 800.0, 0.0, 1500.0, False,
+              "within this hand distance the robot moves the bottle towards the person's hand"),
+)
+
+NAMES: tuple[str, ...] = tuple(p.name for p in PARAMETERS)
+DIM = len(PARAMETERS)
+_BY_NAME = {p.name: p for p in PARAMETERS}
+
+#: The paper's initial policy mean a (paper's units), A = 0 and Σ = diag(std²).
+INITIAL_MEAN = np.array([p.initial_mean for p in PARAMETERS])
+INITIAL_STD = np.array([p.initial_std for p in PARAMETERS])
+INITIAL_COV = np.diag(INITIAL_STD**2)
+LOWER = np.array([p.low for p in PARAMETERS])
+UPPER = np.array([p.high for p in PARAMETERS])
+
+#: The context: the person's hand speed s in m/s (paper, Sec. 4.2).
+SPEED_MIN = 0.1
+SPEED_MAX = 1.0
+
+#: The paper's learned policy mean (Sec. 4.2, "The learned policy"), paper's units. x and z are "almost 100 N/m
+#: lower" than the initial 275 N/m; the paper gives no exact number for them.
+PAPER_LEARNED_MEAN = {
+    "stiffness_rot": 1.29,
+    "stiffness_x": 175.0,
+    "stiffness_y": 474.0,
+    "stiffness_z": 175.0,
+    "finger_slope": 3.63,
+    "d_min": 269.0,
+    "d_max": 541.0,
+}
+#: Change of the learned mean from s = 0 to s = 1 m/s, i.e. A·1 m/s (paper, Sec. 4.2).
+PAPER_LEARNED_SLOPE = {
+    "stiffness_rot": -0.31,
+    "stiffness_x": 56.0,
+    "stiffness_y": -281.0,
+    "stiffness_z": -10.0,
+    "finger_slope": 0.6,
+    "d_min": 46.0,
+    "d_max": 9.0,
+}
+
+
+def parameter(name: str) -> Parameter:
+    """Look a parameter up by name; unknown names raise ValueError listing the known ones."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise ValueError(f"unknown parameter {name!r}; the parameters are: {', '.join(NAMES)}") from None
+
+
+def as_array(params: Mapping[str, float] | np.ndarray | None = None, **overrides: float) -> np.ndarray:
+    """The parameter vector ω (7,) in the paper's units, in the paper's order.
+
+    ``params`` is a mapping by name (missing names take the paper's initial mean), an array of 7 values, or
+    None for the initial mean; ``overrides`` replace single values by name.
+    """
+    if params is None:
+        omega = INITIAL_MEAN.copy()
+    elif isinstance(params, Mapping):
+        omega = INITIAL_MEAN.copy()
+        for name, value in params.items():
+            omega[NAMES.index(parameter(name).name)] = float(value)
+    else:
+        omega = np.asarray(params, dtype=float).copy()
+        if omega.shape != (DIM,):
+            raise ValueError(f"a parameter vector has {DIM} values ({', '.join(NAMES)}); got shape {omega.shape}")
+    for name, value in overrides.items():
+        omega[NAMES.index(parameter(name).name)] = float(value)
+    return omega
+
+
+def as_dict(omega: np.ndarray) -> dict[str, float]:
+    """Name each of the 7 values of ω (paper's units)."""
+    omega = as_array(omega)
+    return {name: float(v) for name, v in zip(NAMES, omega, strict=True)}
+
+
+def validate(omega: Mapping[str, float] | np.ndarray) -> np.ndarray:
+    """Check that ω can be simulated; return it as an array. Raises ValueError naming the value and the range.
+
+    This checks the physically meaningful range (a stiffness must be positive, d_min < d_max, ...), not the
+    safe bounds: a chapter may run a deliberately bad setting to show how a handover fails.
+    """
+    omega = as_array(omega)
+    for p, value in zip(PARAMETERS, omega, strict=True):
+        if not np.isfinite(value):
+            raise ValueError(f"{p.name} = {value} is not a finite number")
+        below = value < p.hard_low if p.hard_low_inclusive else value <= p.hard_low
+        if below or value > p.hard_high:
+            lo = "[" if p.hard_low_inclusive else "("
+            raise ValueError(
+                f"{p.name} = {value:g} {p.unit} is outside the allowed range {lo}{p.hard_low:g}, {p.hard_high:g}] "
+                f"{p.unit} ({p.description})"
+            )
+    d_min, d_max = omega[NAMES.index("d_min")], omega[NAMES.index("d_max")]
+    if d_min >= d_max:
+        raise ValueError(f"d_min = {d_min:g} mm must be smaller than d_max = {d_max:g} mm")
+    return omega
+
+
+def validate_speed(speed: float) -> float:
+    """Check the context: the person's hand speed in m/s must lie in [0.1, 1.0] (the paper's range)."""
+    speed = float(speed)
+    if not np.isfinite(speed) or not SPEED_MIN <= speed <= SPEED_MAX:
+        raise ValueError(f"speed = {speed} m/s is outside the allowed range [{SPEED_MIN}, {SPEED_MAX}] m/s")
+    return speed
+
+
+def clip_to_bounds(omega: np.ndarray) -> np.ndarray:
+    """Clip samples (..., 7) to the safe bounds, and keep d_min below d_max by at least 50 mm."""
+    omega = np.clip(np.asarray(omega, dtype=float), LOWER, UPPER)
+    i_min, i_max = NAMES.index("d_min"), NAMES.index("d_max")
+    gap = 50.0
+    d_min = np.minimum(omega[..., i_min], omega[..., i_max] - gap)
+    omega[..., i_min] = np.maximum(d_min, LOWER[i_min])
+    omega[..., i_max] = np.maximum(omega[..., i_max], omega[..., i_min] + gap)
+    return omega
+
+
+def to_si(omega: np.ndarray) -> dict[str, float]:
+    """ω in SI units by name (stiffnesses in N/m and Nm/rad, distances in m, slope in counts/N)."""
+    omega = as_array(omega)
+    return {p.name: float(v * p.to_si) for p, v in zip(PARAMETERS, omega, strict=True)}
+
+
+def unit_box(omega: np.ndarray) -> np.ndarray:
+    """Scale ω (..., 7) to the unit box of the safe bounds (the GP's input scaling)."""
+    return (np.asarray(omega, dtype=float) - LOWER) / (UPPER - LOWER)
+
+
+def parse_assignment(text: str) -> tuple[str, float]:
+    """Parse ``NAME=VALUE`` (the CLI's ``--param``); ValueError on a malformed text or an unknown name."""
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise ValueError(f"--param expects NAME=VALUE, got {text!r}")
+    name = parameter(name.strip()).name
+    try:
+        number = float(value)
+    except ValueError:
+        raise ValueError(f"--param {name}: {value!r} is not a number") from None
+    return name, number

@@ -1,0 +1,1 @@
+"""Part I: the simulated robot-to-human handover in PyBullet."""
