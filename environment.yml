@@ -1,0 +1,26 @@
+# For conda users: the same packages as pyproject.toml (tests/test_packaging.py keeps the two in step).
+#   conda env create -f environment.yml && conda activate handover_tutorial
+name: handover_tutorial
+channels:
+  - conda-forge
+dependencies:
+  - python>=3.11
+  - pip
+  # runtime
+  - pybullet>=3.2.6
+  - numpy>=1.26
+  - scipy>=1.11
+  - matplotlib>=3.8
+  - tqdm>=4.66
+  # notebooks
+  - ipywidgets>=8.1
+  - jupyterlab>=4.1
+  - nbgrader>=0.9.3
+  # development
+  - pytest>=8
+  - nbmake>=1.5
+  - ruff>=0.5
+  - hypothesis>=6.100
+  - playwright>=1.45
+  - pip:
+      - -e .

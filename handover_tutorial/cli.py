@@ -1,0 +1,145 @@
+"""The command line: ``python -m handover_tutorial {episode,learn} ...``.
+
+A user's mistake (a speed outside 0.1-1.0 m/s, a negative stiffness, an unknown parameter) prints one line on
+stderr and exits with status 2; it never shows a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from handover_tutorial import __version__
+from handover_tutorial import params as P
+
+EXIT_USAGE = 2
+
+
+class UserError(Exception):
+    """A mistake in the user's input: shown as one line, without a traceback."""
+
+
+def _speed(text: str) -> float:
+    try:
+        return P.validate_speed(float(text))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
+def _param(text: str) -> tuple[str, float]:
+    try:
+        return P.parse_assignment(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m handover_tutorial",
+        description="Learning dynamic robot-to-human object handover from human feedback, in PyBullet.",
+    )
+    parser.add_argument("--version", action="version", version=f"handover_tutorial {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    names = ", ".join(f"{p.name} [{p.unit}]" for p in P.PARAMETERS)
+    episode = sub.add_parser(
+        "episode",
+        help="run one simulated handover and print its metrics",
+        description="Run one simulated handover with the paper's initial policy mean (or overrides) and print "
+        "its metrics.",
+        epilog=f"Parameters (paper's units): {names}.",
+    )
+    episode.add_argument("--speed", type=_speed, default=0.5, help="the person's hand speed in m/s (0.1-1.0)")
+    episode.add_argument("--seed", type=int, default=0, help="random seed of the episode (default 0)")
+    episode.add_argument(
+        "--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+        help="override one parameter in the paper's units, e.g. --param stiffness_y=600 (repeatable)",
+    )
+    episode.add_argument("--json", action="store_true", help="print the metrics as one JSON object on one line")
+    episode.add_argument("--gui", action="store_true", help="show the episode in a PyBullet window")
+    episode.add_argument("--gif", metavar="FILE", help="write a replay of the episode as an animated GIF")
+
+    learn = sub.add_parser(
+        "learn",
+        help="run the paper's learning experiment (GP latent reward + C-REPS with a simulated rater)",
+        description="Run learning trials of the paper's experiment with the simulated rater and write "
+        "summary.json, the feedback logs and the figures to --out.",
+    )
+    learn.add_argument("--trials", type=_positive_int, default=5, help="independent learning trials (5)")
+    learn.add_argument("--updates", type=_positive_int, default=10, help="policy updates H per trial (10)")
+    learn.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
+    learn.add_argument("--workers", type=_positive_int, default=1, help="trials run in parallel processes (1)")
+    learn.add_argument("--seed", type=int, default=0, help="base seed; trial k uses seed + k (default 0)")
+    learn.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
+    return parser
+
+
+def _episode(args: argparse.Namespace) -> int:
+    from handover_tutorial.sim.episode import run_episode
+
+    overrides = dict(args.param)
+    try:
+        omega = P.validate(P.as_array(overrides))
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    episode = run_episode(omega, args.speed, seed=args.seed, gui=args.gui)
+    metrics = episode.metrics.to_dict()
+    if args.gif:
+        from handover_tutorial.sim.render import render_frames, save_gif
+
+        try:
+            save_gif(render_frames(episode), args.gif)
+        except OSError as error:
+            raise UserError(f"cannot write {args.gif}: {error.strerror or error}") from None
+    if args.json:
+        print(json.dumps({"speed": args.speed, "seed": args.seed, "params": P.as_dict(omega), **metrics}))
+    else:
+        print(f"speed {args.speed} m/s, seed {args.seed}")
+        for p, value in zip(P.PARAMETERS, omega, strict=True):
+            print(f"  {p.name:<14} {value:>8g} {p.unit}")
+        units = {"handover_time": "s", "peak_force": "N", "peak_torque": "Nm", "peak_force_rate": "N/s",
+                 "time_to_peak_force": "s"}
+        for key, value in metrics.items():
+            shown = "-" if value is None else (f"{value:.3f}" if isinstance(value, float) else value)
+            print(f"{key:<20} {shown} {units.get(key, '')}".rstrip())
+        if args.gif:
+            print(f"replay written to {args.gif}")
+    return 0
+
+
+def _learn(args: argparse.Namespace) -> int:
+    from handover_tutorial.experiment import run_experiment_cli
+
+    return run_experiment_cli(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "episode":
+            return _episode(args)
+        return _learn(args)
+    except UserError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

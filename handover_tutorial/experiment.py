@@ -1,0 +1,276 @@
+"""The paper's experiment: the simulated handover, the simulated rater and the learning loop, wired together.
+
+Chapter 8 ("Learning the handover") runs it; ``python -m handover_tutorial learn`` (``make run``) runs it with the
+paper's settings (Sec. 4.1): L = 40 episodes before the first update and 10 before each later one, Q = 500
+artificial samples, ε = 0.75, H updates, 5 independent trials.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import pathlib
+import queue as queue_module
+import sys
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from functools import partial
+
+import numpy as np
+
+from handover_tutorial import params as P
+from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.rater import SimulatedRater
+from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial
+from handover_tutorial.learn.policy import LinearGaussianPolicy
+
+#: The paper's figures (Sec. 4.2) printed beside ours.
+PAPER_INITIAL_REWARD = 6.8
+PAPER_FINAL_REWARD = 8.0
+
+
+def gp_inputs(contexts: np.ndarray, omegas: np.ndarray) -> np.ndarray:
+    """GP inputs y = [s, ω] scaled to the unit box: s by its range 0.1-1.0 m/s, ω by the safe bounds.
+
+    contexts: (E, 1) hand speeds in m/s; omegas: (E, 7) in the paper's units. Returns (E, 8).
+    """
+    contexts = np.reshape(np.asarray(contexts, dtype=float), (len(omegas), -1))
+    s = (contexts - P.SPEED_MIN) / (P.SPEED_MAX - P.SPEED_MIN)
+    return np.hstack([s, P.unit_box(omegas)])
+
+
+def simulate(episode_id: int, context: np.ndarray, omega: np.ndarray, seed: int) -> dict:
+    """Run one simulated handover; return what the rater and the summary need (small, picklable)."""
+    from handover_tutorial.sim.episode import run_episode
+
+    episode = run_episode(omega, float(context[0]), seed=seed)
+    return {"speed": float(context[0]), "metrics": episode.metrics.to_dict()}
+
+
+@dataclass
+class _LoggedRater:
+    """The simulated rater, whose every episode and answer goes to a feedback log first."""
+
+    rater: SimulatedRater
+    log: FeedbackLog | None
+
+    def __call__(self, episode_id, result, context, previous):
+        prev = None if previous is None else (previous[0], previous[1]["metrics"], previous[1]["speed"])
+        records = self.rater.feedback(episode_id, result["metrics"], result["speed"], previous=prev)
+        if self.log is not None:
+            quality = self.rater.true_quality(result["metrics"], result["speed"])
+            self.log.add_episode(episode_id, list(map(float, context)), result["omega"], result["metrics"],
+                                 {"true_quality": quality})
+            for record in records:
+                self.log.append(record)
+        return records
+
+
+def one_trial(
+    seed: int,
+    *,
+    settings: LoopSettings,
+    out_dir: str | None = None,
+    runner=simulate,
+    progress_queue=None,
+) -> TrialResult:
+    """One learning trial with the simulated rater (its seed derived from the trial's). Writes the trial's
+    feedback log to ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given."""
+    rater = SimulatedRater(seed=seed + 7919)
+    log = None
+    if out_dir is not None:
+        path = pathlib.Path(out_dir) / f"feedback_seed{seed}.jsonl"
+        path.unlink(missing_ok=True)
+        log = FeedbackLog(path)
+
+    def run(episode_id, context, omega, episode_seed):
+        return {**runner(episode_id, context, omega, episode_seed), "omega": list(map(float, omega))}
+
+    def progress(done, total):
+        if progress_queue is not None:
+            progress_queue.put((seed, done, total))
+
+    return run_trial(
+        run,
+        _LoggedRater(rater, log),
+        LinearGaussianPolicy.initial(),
+        settings,
+        seed,
+        input_scaling=gp_inputs,
+        true_quality=lambda result, context: rater.true_quality(result["metrics"], result["speed"]),
+        summarize=lambda result: {"outcome": result["metrics"]["outcome"], "metrics": result["metrics"]},
+        progress=progress,
+    )
+
+
+def run_experiment(
+    n_trials: int = 5,
+    n_updates: int = 10,
+    seed: int = 0,
+    *,
+    settings: LoopSettings | None = None,
+    executor: Executor | None = None,
+    out_dir: str | None = None,
+    runner=simulate,
+    progress_queue=None,
+) -> dict:
+    """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
+
+    executor: any concurrent.futures.Executor (a process pool, or a cluster's) to run the trials in parallel.
+    runner(episode_id, context, omega, seed) -> {"speed", "metrics"}: the simulated handover by default.
+    """
+    settings = replace(settings or LoopSettings(), n_updates=n_updates)
+    trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue)
+    seeds = [seed + k for k in range(n_trials)]
+    if executor is None:
+        results = [trial(s) for s in seeds]
+    else:
+        results = [f.result() for f in [executor.submit(trial, s) for s in seeds]]
+    return summarize(results, settings)
+
+
+def _policy_arrays(policy: dict) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(policy["a"], dtype=float), np.asarray(policy["A"], dtype=float).reshape(P.DIM, -1)
+
+
+def summarize(results: list[TrialResult], settings: LoopSettings) -> dict:
+    """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale)."""
+    curves = []
+    for r in results:
+        curves.append({
+            "seed": r.seed,
+            "episodes": [u.n_episodes for u in r.updates],
+            "expected_reward": [u.expected_reward for u in r.updates],
+            "true_quality": [u.true_quality for u in r.updates],
+            "kl": [u.kl for u in r.updates],
+            "effective_sample_size": [u.effective_sample_size for u in r.updates],
+            "success_rate": _success_rates(r, settings),
+            "policies": [u.policy_before for u in r.updates] + [r.policy],
+        })
+    first = [c["expected_reward"][0] for c in curves]
+    last = [c["expected_reward"][-1] for c in curves]
+    first_q = [c["true_quality"][0] for c in curves]
+    last_q = [c["true_quality"][-1] for c in curves]
+    a = np.mean([_policy_arrays(r.policy)[0] for r in results], axis=0)
+    A = np.mean([_policy_arrays(r.policy)[1] for r in results], axis=0)
+    return {
+        "settings": {
+            "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
+            "batch": settings.batch, "artificial_samples": settings.n_artificial, "epsilon": settings.epsilon,
+        },
+        "parameter_names": list(P.NAMES),
+        "parameter_units": [p.unit for p in P.PARAMETERS],
+        "initial_reward": float(np.mean(first)),
+        "final_reward": float(np.mean(last)),
+        "initial_true_quality": _mean_or_none(first_q),
+        "final_true_quality": _mean_or_none(last_q),
+        "improved_in_every_trial": bool(all(b > a_ for a_, b in zip(first, last, strict=True))),
+        "initial_mean": P.INITIAL_MEAN.tolist(),
+        "learned_mean": a.tolist(),
+        "learned_A": A[:, 0].tolist(),
+        "paper": {
+            "initial_reward": PAPER_INITIAL_REWARD,
+            "final_reward": PAPER_FINAL_REWARD,
+            "learned_mean": [P.PAPER_LEARNED_MEAN[n] for n in P.NAMES],
+            "learned_A": [P.PAPER_LEARNED_SLOPE[n] for n in P.NAMES],
+        },
+        "trials": curves,
+    }
+
+
+def _success_rates(result: TrialResult, settings: LoopSettings) -> list[float]:
+    rates, start = [], 0
+    for h, update in enumerate(result.updates):
+        batch = result.episodes[start:update.n_episodes]
+        rates.append(float(np.mean([e.get("outcome") == "success" for e in batch])) if batch else math.nan)
+        start = update.n_episodes
+        del h
+    return rates
+
+
+def _mean_or_none(values):
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def format_table(summary: dict) -> str:
+    """Ours beside the paper's, as plain text."""
+    lines = [
+        f"{'':<26}{'ours':>10}{'paper':>10}",
+        f"{'expected latent reward':<26}{'':>10}{'':>10}",
+        f"{'  initial policy':<26}{summary['initial_reward']:>10.2f}{summary['paper']['initial_reward']:>10.1f}",
+        f"{'  after learning':<26}{summary['final_reward']:>10.2f}{'~' + str(summary['paper']['final_reward']):>10}",
+    ]
+    if summary["initial_true_quality"] is not None:
+        lines += [
+            f"{'true quality (rater)':<26}",
+            f"{'  initial policy':<26}{summary['initial_true_quality']:>10.2f}{'-':>10}",
+            f"{'  after learning':<26}{summary['final_true_quality']:>10.2f}{'-':>10}",
+        ]
+    lines.append(f"{'learned mean a':<26}{'ours':>10}{'paper':>10}{'initial':>10}   "
+                 f"{'A (per m/s)':>12}{'paper':>10}")
+    for k, p in enumerate(P.PARAMETERS):
+        lines.append(
+            f"{'  ' + p.name + ' [' + p.unit + ']':<26}{summary['learned_mean'][k]:>10.2f}"
+            f"{summary['paper']['learned_mean'][k]:>10.2f}{P.INITIAL_MEAN[k]:>10.2f}   "
+            f"{summary['learned_A'][k]:>12.2f}{summary['paper']['learned_A'][k]:>10.2f}"
+        )
+    every = "yes" if summary["improved_in_every_trial"] else "no"
+    lines.append(f"reward improved in every one of {summary['settings']['trials']} trials: {every}")
+    return "\n".join(lines)
+
+
+def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: float = 0.9, seed: int = 0):
+    """A static and a dynamic handover with the initial and the learned policy means (the paper's force
+    figures compare such pairs)."""
+    from handover_tutorial.sim.episode import run_episode
+
+    learned_a = np.asarray(summary["learned_mean"])
+    learned_A = np.asarray(summary["learned_A"])
+    examples = {}
+    for label, speed in (("static", static_speed), ("dynamic", dynamic_speed)):
+        examples[f"initial, {label}"] = run_episode(P.INITIAL_MEAN, speed, seed=seed)
+        omega = P.clip_to_bounds(learned_a + learned_A * speed)
+        examples[f"learned, {label}"] = run_episode(omega, speed, seed=seed)
+    return examples
+
+
+def run_experiment_cli(args: argparse.Namespace) -> int:
+    """``python -m handover_tutorial learn``: run, write summary.json, logs and figures, print the table."""
+    from tqdm import tqdm
+
+    out = pathlib.Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        print(f"error: cannot create the output folder {out}: {error.strerror or error}", file=sys.stderr)
+        return 2
+    settings = LoopSettings(n_updates=args.updates)
+    per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1)
+    seeds = [args.seed + k for k in range(args.trials)]
+    context = multiprocessing.get_context("spawn")
+    with context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor:
+        queue = manager.Queue()
+        trial = partial(one_trial, settings=settings, out_dir=str(out), progress_queue=queue)
+        futures = [executor.submit(trial, s) for s in seeds]
+        done: dict[int, int] = {}
+        with tqdm(total=per_trial * len(seeds), unit="episode", desc="learning", disable=args.no_progress,
+                  file=sys.stderr) as bar:
+            while not all(f.done() for f in futures) or not queue.empty():
+                try:
+                    trial_seed, n, _ = queue.get(timeout=0.2)
+                except queue_module.Empty:
+                    continue
+                bar.update(n - done.get(trial_seed, 0))
+                done[trial_seed] = n
+        results = [f.result() for f in futures]
+    summary = summarize(results, settings)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    from handover_tutorial import plots
+
+    plots.save_experiment_figures(summary, out, examples=example_handovers(summary))
+    print(format_table(summary))
+    print(f"wrote {out / 'summary.json'}, the feedback logs and the figures to {out}/")
+    return 0

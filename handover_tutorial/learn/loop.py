@@ -1,0 +1,348 @@
+"""The learning loop of the paper's Table 1: C-REPS with a latent reward learned from human feedback.
+
+Chapter 8 runs it on the simulated handover; chapter 7 runs it on a toy problem; chapter 9 lets a person answer.
+
+For h = 1..H: observe L contexts s_i ~ μ(s), draw ω_i ~ π(ω|s_i), run them and collect feedback; estimate the
+latent rewards of all E episodes seen so far with the GP; draw Q artificial pairs s_j ~ μ̂(s), ω_j ~ π(ω|s_j) and
+predict their rewards with the GP; update π with C-REPS on those Q samples. Before each update the loop records
+the policy's performance: the GP's expected latent reward of the newest L episodes.
+
+The loop is written twice over the same state, so that a person can be the rater:
+
+- :class:`LearningLoop` is a step-by-step object (``propose`` → run it → ``add_feedback`` → ``update`` when
+  ``batch_complete``); a widget drives it from callbacks without blocking the kernel;
+- :func:`run_trial` drives the same object with an episode runner and a rater passed in, and
+  :func:`run_trials` runs several trials on any :class:`concurrent.futures.Executor`.
+
+No simulator is imported here: the episode runner, the rater and the input scaling come from the caller.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Executor
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, to_gp_data
+from handover_tutorial.learn.creps import creps_update
+from handover_tutorial.learn.gp import LatentRewardGP
+from handover_tutorial.learn.policy import LinearGaussianPolicy
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """The paper's settings (Sec. 4.1): L = 40 before the first update, then L = 10; Q = 500; ε = 0.75."""
+
+    n_updates: int = 10  # H
+    first_batch: int = 40  # L before the first update
+    batch: int = 10  # L before every later update
+    n_artificial: int = 500  # Q
+    epsilon: float = 0.75  # the relative-entropy bound of C-REPS
+    context_low: float = 0.1  # μ(s): uniform hand speeds in m/s
+    context_high: float = 1.0
+    optimize_hyperparameters: bool = True  # refit GP hyperparameters by the Laplace evidence at every update
+    gp_restarts: int = 2
+    reward_mean: float = 5.5  # the GP's constant prior mean, the middle of the 1-10 scale
+
+    def __post_init__(self):
+        for name in ("n_updates", "first_batch", "batch", "n_artificial"):
+            value = getattr(self, name)
+            if not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"{name} = {value!r} must be a positive integer")
+        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
+            raise ValueError(f"epsilon = {self.epsilon!r} must be a positive number")
+        if not self.context_low < self.context_high:
+            raise ValueError(
+                f"context range [{self.context_low}, {self.context_high}] must have context_low < context_high"
+            )
+
+    def batch_size(self, update: int) -> int:
+        """L for the batch collected before update ``update`` (0-based)."""
+        return self.first_batch if update == 0 else self.batch
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """An episode the loop asks to be run: its id, context s (d_s,) and parameters ω (d_ω,)."""
+
+    episode_id: int
+    context: np.ndarray
+    omega: np.ndarray
+
+
+@dataclass
+class UpdateRecord:
+    """What the loop measured just before one policy update."""
+
+    update: int  # 1-based h
+    n_episodes: int  # E, the episodes the GP was fitted on
+    expected_reward: float  # the GP's mean latent reward of the newest L episodes
+    expected_reward_std: float  # its standard deviation over those L episodes
+    true_quality: float | None  # the mean true quality of those L episodes, when the rater is simulated
+    policy_before: dict  # π used for those L episodes (JSON-ready)
+    policy_after: dict  # π after the C-REPS update
+    kl: float  # KL of the C-REPS weights (≈ ε when the bound is active)
+    effective_sample_size: float
+    eta: float
+    hyperparameters: dict
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class TrialResult:
+    seed: int
+    updates: list[UpdateRecord]
+    policy: dict  # the final policy
+    episodes: list[dict] = field(default_factory=list)  # id, context, omega, result summary, true quality
+
+    def to_dict(self) -> dict:
+        return {
+            "seed": self.seed,
+            "updates": [u.to_dict() for u in self.updates],
+            "policy": self.policy,
+            "episodes": self.episodes,
+        }
+
+
+InputScaling = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def identity_scaling(contexts: np.ndarray, omegas: np.ndarray) -> np.ndarray:
+    """GP inputs y = [s, ω] unscaled (for toy problems already in a unit box)."""
+    return np.hstack([np.reshape(contexts, (len(omegas), -1)), omegas])
+
+
+class LearningLoop:
+    """The state of one learning trial, advanced one episode at a time.
+
+    policy: the initial π(ω|s); settings: :class:`LoopSettings`; seed: draws contexts, parameters and artificial
+    samples; input_scaling(contexts (E, d_s), omegas (E, d_ω)) -> (E, d_s + d_ω): GP inputs, e.g. scaled to the
+    unit box by the parameter bounds; gp_factory() -> a fresh :class:`LatentRewardGP`.
+    """
+
+    def __init__(
+        self,
+        policy: LinearGaussianPolicy,
+        settings: LoopSettings | None = None,
+        seed: int = 0,
+        *,
+        input_scaling: InputScaling = identity_scaling,
+        gp_factory: Callable[[], LatentRewardGP] | None = None,
+    ):
+        self.settings = settings or LoopSettings()
+        self.policy = policy
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.input_scaling = input_scaling
+        self.gp_factory = gp_factory or (lambda: LatentRewardGP(mean=self.settings.reward_mean))
+        self.contexts: list[np.ndarray] = []
+        self.omegas: list[np.ndarray] = []
+        self.true_qualities: list[float | None] = []
+        self.records: list[Any] = []
+        self.history: list[UpdateRecord] = []
+        self.gp: LatentRewardGP | None = None
+        self._pending: Proposal | None = None
+        self._batch_start = 0
+        self._policy_of_batch = policy.to_dict()
+
+    # -- where we are ---------------------------------------------------------------------------------------
+    @property
+    def n_episodes(self) -> int:
+        return len(self.omegas)
+
+    @property
+    def update_index(self) -> int:
+        """How many policy updates have been made (0-based index of the next one)."""
+        return len(self.history)
+
+    @property
+    def done(self) -> bool:
+        return self.update_index >= self.settings.n_updates
+
+    @property
+    def batch_complete(self) -> bool:
+        """True when the current batch of L episodes has been run (feedback may still arrive for the last one)."""
+        return self.n_episodes - self._batch_start >= self.settings.batch_size(self.update_index)
+
+    # -- one episode ------------------------------------------------------------------------------------------
+    def propose(self) -> Proposal:
+        """Draw the next episode: s ~ μ(s), ω ~ π(ω|s). Asking twice without recording returns the same one."""
+        if self.done:
+            raise RuntimeError(f"the trial is finished: all {self.settings.n_updates} updates are made")
+        if self.batch_complete:
+            raise RuntimeError("the batch is complete: call update() before proposing another episode")
+        if self._pending is None:
+            s = self.rng.uniform(self.settings.context_low, self.settings.context_high, size=1)
+            omega = self.policy.sample(s[None, :], self.rng)[0]
+            self._pending = Proposal(self.n_episodes, s, omega)
+        return self._pending
+
+    def record_episode(self, proposal: Proposal, true_quality: float | None = None) -> int:
+        """The proposed episode has been run; returns its id (feedback then refers to it)."""
+        if self._pending is None or proposal.episode_id != self._pending.episode_id:
+            raise ValueError(f"episode {proposal.episode_id} is not the pending proposal")
+        self.contexts.append(np.asarray(proposal.context, dtype=float))
+        self.omegas.append(np.asarray(proposal.omega, dtype=float))
+        self.true_qualities.append(None if true_quality is None else float(true_quality))
+        self._pending = None
+        return proposal.episode_id
+
+    def restore_episode(self, context: Sequence[float], omega: Sequence[float], true_quality=None) -> int:
+        """Re-add an episode read back from a feedback log (resuming a session). Keeps the random stream in
+        step by drawing the proposal it replaces."""
+        proposal = self.propose()
+        proposal = Proposal(proposal.episode_id, np.asarray(context, float), np.asarray(omega, float))
+        self._pending = proposal
+        return self.record_episode(proposal, true_quality)
+
+    def add_feedback(self, records: Iterable[Rating | Preference | Same | Skip]) -> None:
+        """Feedback about episodes already recorded (ratings, preferences, "about the same", skips)."""
+        for record in records:
+            ids = _ids_of(record)
+            for episode_id in ids:
+                if not 0 <= episode_id < self.n_episodes:
+                    raise ValueError(
+                        f"feedback refers to episode {episode_id}, but episodes 0..{self.n_episodes - 1} exist"
+                    )
+            self.records.append(record)
+
+    # -- the GP and the update -----------------------------------------------------------------------------------
+    def inputs(self) -> np.ndarray:
+        """GP inputs of all E episodes, (E, d_s + d_ω)."""
+        return self.input_scaling(np.array(self.contexts), np.array(self.omegas))
+
+    def fit_reward(self) -> LatentRewardGP:
+        """Estimate the latent rewards of all E episodes from all feedback so far."""
+        preferences, ratings = to_gp_data(self.records, list(range(self.n_episodes)))
+        gp = self.gp_factory()
+        gp.fit(
+            self.inputs(),
+            preferences,
+            ratings,
+            optimize=self.settings.optimize_hyperparameters,
+            n_restarts=self.settings.gp_restarts,
+            seed=int(self.rng.integers(2**31)),
+        )
+        self.gp = gp
+        return gp
+
+    def update(self) -> UpdateRecord:
+        """Fit the GP, measure the newest batch, and update π with C-REPS on Q artificial samples."""
+        if not self.batch_complete:
+            need = self.settings.batch_size(self.update_index) - (self.n_episodes - self._batch_start)
+            raise RuntimeError(f"the batch is not complete yet: {need} more episode(s) to run")
+        if self.done:
+            raise RuntimeError("the trial is finished")
+        settings = self.settings
+        gp = self.fit_reward()
+        newest = slice(self._batch_start, self.n_episodes)
+        latent = np.asarray(gp.latent_reward)[newest]
+        truths = [q for q in self.true_qualities[newest] if q is not None]
+
+        # μ̂(s): the contexts observed so far, resampled.
+        observed = np.array(self.contexts)
+        contexts = observed[self.rng.integers(len(observed), size=settings.n_artificial)]
+        omegas = self.policy.sample(contexts, self.rng)
+        rewards, _ = gp.predict(self.input_scaling(contexts, omegas))
+        before = self.policy.to_dict()
+        self.policy, diagnostics = creps_update(self.policy, contexts, omegas, rewards, settings.epsilon)
+
+        record = UpdateRecord(
+            update=self.update_index + 1,
+            n_episodes=self.n_episodes,
+            expected_reward=float(np.mean(latent)),
+            expected_reward_std=float(np.std(latent)),
+            true_quality=float(np.mean(truths)) if truths else None,
+            policy_before=before,
+            policy_after=self.policy.to_dict(),
+            kl=float(diagnostics.kl),
+            effective_sample_size=float(diagnostics.effective_sample_size),
+            eta=float(diagnostics.eta),
+            hyperparameters=gp.hyperparameters() if hasattr(gp, "hyperparameters") else {},
+        )
+        self.history.append(record)
+        self._batch_start = self.n_episodes
+        return record
+
+
+def _ids_of(record) -> tuple[int, ...]:
+    if isinstance(record, Rating | Skip):
+        return (record.episode_id,)
+    if isinstance(record, Preference):
+        return (record.better, record.worse)
+    if isinstance(record, Same):
+        return (record.first, record.second)
+    raise ValueError(f"unknown feedback record {record!r}")
+
+
+EpisodeRunner = Callable[[int, np.ndarray, np.ndarray, int], Any]
+Rater = Callable[[int, Any, np.ndarray, "tuple[int, Any, np.ndarray] | None"], list]
+
+
+def run_trial(
+    run_episode: EpisodeRunner,
+    rater: Rater,
+    policy: LinearGaussianPolicy,
+    settings: LoopSettings | None = None,
+    seed: int = 0,
+    *,
+    input_scaling: InputScaling = identity_scaling,
+    true_quality: Callable[[Any, np.ndarray], float] | None = None,
+    summarize: Callable[[Any], dict] | None = None,
+    gp_factory: Callable[[], LatentRewardGP] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> TrialResult:
+    """One learning trial of the paper's Table 1.
+
+    run_episode(episode_id, context (d_s,), omega (d_ω,), seed) -> result (anything the rater understands);
+    rater(episode_id, result, context, previous) -> list of feedback records, where previous is
+    (episode_id, result, context) of the episode before or None; true_quality(result, context) -> float, when the
+    rater is simulated and its truth is known; summarize(result) -> dict for the trial's episode list;
+    progress(done, total) is called after each episode.
+    """
+    loop = LearningLoop(policy, settings, seed, input_scaling=input_scaling, gp_factory=gp_factory)
+    settings = loop.settings
+    total = settings.first_batch + settings.batch * (settings.n_updates - 1)
+    previous = None
+    episodes: list[dict] = []
+    episode_seeds = np.random.default_rng([seed, 1]).integers(2**31, size=total)
+    while not loop.done:
+        while not loop.batch_complete:
+            proposal = loop.propose()
+            result = run_episode(proposal.episode_id, proposal.context, proposal.omega,
+                                 int(episode_seeds[proposal.episode_id]))
+            quality = true_quality(result, proposal.context) if true_quality else None
+            loop.record_episode(proposal, quality)
+            loop.add_feedback(rater(proposal.episode_id, result, proposal.context, previous))
+            previous = (proposal.episode_id, result, proposal.context)
+            entry = {
+                "episode_id": proposal.episode_id,
+                "context": proposal.context.tolist(),
+                "omega": proposal.omega.tolist(),
+                "true_quality": quality,
+            }
+            if summarize:
+                entry.update(summarize(result))
+            episodes.append(entry)
+            if progress:
+                progress(loop.n_episodes, total)
+        loop.update()
+    return TrialResult(seed=seed, updates=loop.history, policy=loop.policy.to_dict(), episodes=episodes)
+
+
+def run_trials(
+    trial: Callable[[int], TrialResult],
+    seeds: Sequence[int],
+    executor: Executor | None = None,
+) -> list[TrialResult]:
+    """Run ``trial(seed)`` for each seed, on ``executor`` when given (any concurrent.futures.Executor, e.g. a
+    process pool or a cluster's), else one after the other. ``trial`` must be picklable for a process pool."""
+    if executor is None:
+        return [trial(int(s)) for s in seeds]
+    futures = [executor.submit(trial, int(s)) for s in seeds]
+    return [f.result() for f in futures]

@@ -1,0 +1,161 @@
+"""Every figure the chapters and ``make run`` show. Each function draws on axes it is given (or makes them) and
+returns the figure, so chapters, the command line and headless tests (Agg) share one implementation.
+
+Chapter 4 uses :func:`handover_forces`; chapter 8 and ``python -m handover_tutorial learn`` use
+:func:`learning_curve`, :func:`policy_parameters` and :func:`save_experiment_figures`.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Mapping, Sequence
+
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy import stats
+
+from handover_tutorial import params as P
+
+
+def confidence_band(curves: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and a Student-t confidence band over trials.
+
+    curves: (n_trials, n_points). Returns (mean, low, high), each (n_points,); with one trial the band is empty
+    (low = high = mean), since a single trial says nothing about the spread.
+    """
+    curves = np.asarray(curves, dtype=float)
+    if curves.ndim != 2 or curves.shape[0] < 1:
+        raise ValueError(f"curves must be (n_trials, n_points) with at least one trial; got {curves.shape}")
+    mean = np.nanmean(curves, axis=0)
+    n = curves.shape[0]
+    if n < 2:
+        return mean, mean.copy(), mean.copy()
+    half = stats.t.ppf(0.5 + level / 2, df=n - 1) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
+    """The expected latent reward (GP) and the rater's true quality against E, mean with 95% bands over trials.
+
+    summary: the dict of :func:`handover_tutorial.experiment.summarize` (``trials[k]["episodes"]``,
+    ``["expected_reward"]``, ``["true_quality"]``).
+    """
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 4))
+    trials = summary["trials"]
+    E = np.asarray(trials[0]["episodes"])
+    for key, label, color in (("expected_reward", "GP expected latent reward", "C0"),
+                              ("true_quality", "true quality (simulated rater)", "C1")):
+        values = [t[key] for t in trials]
+        if any(v is None for curve in values for v in curve):
+            continue
+        mean, low, high = confidence_band(np.array(values, dtype=float))
+        ax.plot(E, mean, "-o", color=color, label=label, ms=3)
+        ax.fill_between(E, low, high, color=color, alpha=0.2, lw=0)
+    if paper:
+        ax.axhline(summary.get("paper", {}).get("initial_reward", 6.8), color="grey", ls=":", lw=1)
+        ax.axhline(summary.get("paper", {}).get("final_reward", 8.0), color="grey", ls="--", lw=1,
+                   label="paper: 6.8 initial, ~8 learned")
+    ax.set_xlabel("episodes used for the update, E")
+    ax.set_ylabel("reward (1-10)")
+    ax.set_title(f"learning over {len(trials)} trial(s), mean and 95% band")
+    ax.legend(loc="lower right", fontsize=8)
+    return ax.figure
+
+
+def _mean_line(policy: Mapping, speeds: np.ndarray) -> np.ndarray:
+    a = np.asarray(policy["a"], dtype=float)
+    A = np.asarray(policy["A"], dtype=float).reshape(len(a), -1)
+    return a[None, :] + speeds[:, None] * A[:, 0][None, :]
+
+
+def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *, paper: bool = True):
+    """The policy mean a + A s of each parameter against the context s, initial vs learned (like the paper's
+    parameter figure: rotational stiffness and x-y-z stiffness on top, slope, d_min and d_max below).
+
+    initial: a policy dict (``a``, ``A``); learned: the final policy dict of each trial.
+    """
+    speeds = np.linspace(P.SPEED_MIN, P.SPEED_MAX, 50)
+    if fig is None:
+        fig = plt.figure(figsize=(12, 5.5))
+    axes = fig.subplots(2, 4).ravel()
+    init = _mean_line(initial, speeds)
+    lines = np.array([_mean_line(p, speeds) for p in learned])
+    for k, p in enumerate(P.PARAMETERS):
+        ax = axes[k]
+        ax.plot(speeds, init[:, k], color="grey", ls="--", label="initial")
+        for line in lines:
+            ax.plot(speeds, line[:, k], color="C0", alpha=0.3, lw=1)
+        ax.plot(speeds, lines[:, :, k].mean(axis=0), color="C0", lw=2, label="learned (mean of trials)")
+        if paper:
+            ref = P.PAPER_LEARNED_MEAN[p.name] + speeds * P.PAPER_LEARNED_SLOPE[p.name]
+            ax.plot(speeds, ref, color="C3", ls=":", label="paper")
+        ax.set_title(f"{p.name} [{p.unit}]", fontsize=9)
+        ax.set_xlabel("hand speed s [m/s]", fontsize=8)
+        ax.axhspan(p.low, p.high, color="0.95", zorder=-1)
+    axes[-1].axis("off")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def force_rate(time: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """d|F|/dt of a (T, 3) force series on time (T,), in N/s (central differences)."""
+    magnitude = np.linalg.norm(np.asarray(force, dtype=float), axis=1)
+    if len(magnitude) < 2:
+        return np.zeros_like(magnitude)
+    return np.gradient(magnitude, np.asarray(time, dtype=float))
+
+
+def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float = 2.0):
+    """Interaction force |F| and its rate during handovers (the paper's force figures), one column per episode.
+
+    episodes: label -> :class:`handover_tutorial.sim.record.Episode`. Each plot starts shortly before contact
+    (|F| > 5 N) and spans ``window`` seconds.
+    """
+    labels = list(episodes)
+    if fig is None:
+        fig = plt.figure(figsize=(3.2 * max(len(labels), 1), 5))
+    axes = fig.subplots(2, max(len(labels), 1), squeeze=False)
+    for k, label in enumerate(labels):
+        ep = episodes[label]
+        t = np.asarray(ep.time)
+        force = np.asarray(ep.wrist_force)
+        magnitude = np.linalg.norm(force, axis=1)
+        contact = np.flatnonzero(magnitude > 5.0)
+        t0 = t[contact[0]] - 0.1 if len(contact) else t[0]
+        keep = (t >= t0) & (t <= t0 + window)
+        ax_f, ax_r = axes[0, k], axes[1, k]
+        for axis, name in enumerate("xyz"):
+            ax_f.plot(t[keep] - t0, force[keep, axis], lw=1, label=f"F{name}")
+        ax_f.plot(t[keep] - t0, magnitude[keep], color="k", lw=1.5, label="|F|")
+        ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
+        ax_f.set_ylabel("force [N]")
+        ax_r.plot(t[keep] - t0, force_rate(t, force)[keep], color="C3", lw=1)
+        ax_r.set_ylabel("d|F|/dt [N/s]")
+        ax_r.set_xlabel("time from contact [s]")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples: Mapping | None = None) -> list:
+    """Write learning_curve.png, policy_parameters.png (and handover_forces.png with ``examples``) to ``out``."""
+    out = pathlib.Path(out)
+    written = []
+    fig = learning_curve(summary)
+    written.append(out / "learning_curve.png")
+    fig.savefig(written[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    initial = {"a": summary["initial_mean"], "A": [[0.0]] * P.DIM}
+    learned = [t["policies"][-1] for t in summary["trials"]]
+    fig = policy_parameters(initial, learned)
+    written.append(out / "policy_parameters.png")
+    fig.savefig(written[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    if examples:
+        fig = handover_forces(examples)
+        written.append(out / "handover_forces.png")
+        fig.savefig(written[-1], dpi=120, bbox_inches="tight")
+        plt.close(fig)
+    return written

@@ -1,0 +1,7 @@
+"""Shared test set-up: headless figures, and one BLAS thread so parallel work does not oversubscribe 2 cores."""
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")

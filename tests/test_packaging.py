@@ -1,0 +1,90 @@
+"""The package's promises about itself: versions, dependencies in step, layout rules of DESIGN."""
+
+import ast
+import pathlib
+import re
+import subprocess
+import sys
+import tomllib
+
+import handover_tutorial
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _requirement_name(spec: str) -> str:
+    return re.split(r"[<>=!~\[ ;]", spec, maxsplit=1)[0].strip().lower()
+
+
+def _pyproject():
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def test_version_matches_pyproject():
+    assert handover_tutorial.__version__ == _pyproject()["project"]["version"]
+
+
+def test_environment_yml_lists_the_same_packages_as_pyproject():
+    project = _pyproject()["project"]
+    wanted = {_requirement_name(s): s for s in project["dependencies"]}
+    for extra in project["optional-dependencies"].values():
+        wanted.update({_requirement_name(s): s for s in extra})
+    listed = {}
+    for line in (ROOT / "environment.yml").read_text().splitlines():
+        item = line.strip()
+        if item.startswith("- ") and not item.startswith("- pip") and not item.startswith("- -e"):
+            spec = item[2:].split("#")[0].strip()
+            name = _requirement_name(spec)
+            if name not in {"python", "conda-forge"}:
+                listed[name] = spec
+    assert set(listed) == set(wanted), f"only in pyproject: {set(wanted) - set(listed)}; " \
+        f"only in environment.yml: {set(listed) - set(wanted)}"
+    for name, spec in wanted.items():
+        assert listed[name].replace(" ", "") == spec.replace(" ", ""), f"{name}: {listed[name]} vs {spec}"
+
+
+def _imports(path: pathlib.Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_learn_works_on_arrays_without_simulator_or_widgets():
+    for path in (ROOT / "handover_tutorial" / "learn").glob("*.py"):
+        for name in _imports(path):
+            assert not name.startswith(("pybullet", "handover_tutorial.sim", "ipywidgets", "IPython")), \
+                f"{path.name} imports {name}"
+            assert name != "handover_tutorial.feedback.widgets", f"{path.name} imports the widgets"
+
+
+def test_sim_does_not_import_feedback_or_learn():
+    for path in (ROOT / "handover_tutorial" / "sim").glob("*.py"):
+        for name in _imports(path):
+            assert not name.startswith(("handover_tutorial.feedback", "handover_tutorial.learn", "ipywidgets")), \
+                f"{path.name} imports {name}"
+
+
+def test_package_imports_without_jupyter():
+    code = (
+        "import sys, importlib, pkgutil, handover_tutorial\n"
+        "for m in pkgutil.walk_packages(handover_tutorial.__path__, 'handover_tutorial.'):\n"
+        "    if m.name.endswith(('.widgets', '.human_loop', '.book', '__main__')) or '.exercises' in m.name:\n"
+        "        continue\n"
+        "    importlib.import_module(m.name)\n"
+        "bad = [m for m in ('ipywidgets', 'IPython', 'jupyterlab', 'nbgrader') if m in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+
+
+def test_ci_runs_the_readme_test_command():
+    readme = (ROOT / "README.md").read_text()
+    assert "make test" in readme
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert re.search(r"^make test$", ci, re.MULTILINE), ".ci/run must call `make test`, the README's command"
