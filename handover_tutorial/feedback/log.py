@@ -1,0 +1,344 @@
+"""The feedback log: an append-only JSON Lines file of a learning session's episodes and the answers to them.
+
+Chapter 5 ("Feedback") introduces it and chapter 9 ("Rate it yourself") relies on it: every click of the
+rating widget becomes one line, written with a single ``write`` call and ``fsync``-ed before the call returns,
+so a crashed kernel loses at most the line being written. On reopening, a torn last line (the bytes of an
+interrupted write, without its newline) is cut away and everything before it is kept; a damaged line anywhere
+else is an error that names its line number, because silently dropping an answer would bias the learning.
+
+Lines, each a JSON object with a "kind":
+
+- ``header`` (optional, first line only): ``{"kind": "header", "format", "version": 1, "metadata": {...}}``;
+- ``episode``: ``{"kind": "episode", "episode_id", "context" (hand speed, m/s), "omega" (by name, the paper's
+  units), "metrics" (SI, NaN stored as null), "extra"}``;
+- ``rating`` / ``preference`` / ``same`` / ``skip``: the records of :mod:`handover_tutorial.feedback.records`.
+
+A learning session resumes from the log alone: :attr:`FeedbackLog.episodes`, :attr:`FeedbackLog.feedback` and
+:meth:`FeedbackLog.next_episode_id`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from handover_tutorial import params
+from handover_tutorial.feedback.records import (
+    KINDS,
+    Record,
+    _episode_id,
+    is_record,
+    record_from_dict,
+    record_to_dict,
+    to_gp_data,
+)
+from handover_tutorial.sim.record import Metrics
+
+FORMAT = "handover_tutorial.feedback_log"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class LoggedEpisode:
+    """One episode as the log keeps it: enough to refit the GP and the policy without the simulator.
+
+    context: the person's hand speed s in m/s; omega: the 7 controller parameters by name, paper's units;
+    metrics: the episode's metrics (SI; a missing value is None); extra: anything else worth keeping.
+    """
+
+    episode_id: int
+    context: float
+    omega: dict[str, float]
+    metrics: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def omega_array(self) -> np.ndarray:
+        """ω as a (7,) array in the paper's order and units."""
+        return params.as_array(self.omega)
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": "episode",
+            "episode_id": self.episode_id,
+            "context": self.context,
+            "omega": self.omega,
+            "metrics": self.metrics,
+            "extra": self.extra,
+        }
+
+
+def _json_ready(value: object, what: str) -> object:
+    """A copy with NaN turned into None, checked to serialise as strict JSON (else ValueError naming it)."""
+
+    def clean(v):
+        if isinstance(v, float) and math.isnan(v):
+            return None
+        if isinstance(v, np.generic):
+            return clean(v.item())
+        if isinstance(v, np.ndarray):
+            return [clean(x) for x in v.tolist()]
+        if isinstance(v, Mapping):
+            return {str(k): clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+
+    cleaned = clean(value)
+    try:
+        json.dumps(cleaned, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            f"{what} cannot be stored as JSON ({exc}); use numbers, strings, lists and dicts"
+        ) from None
+    return cleaned
+
+
+def _encode(entry: dict) -> bytes:
+    # Compact ASCII JSON: no newline can appear inside an entry, so one line is always one entry.
+    return (json.dumps(entry, allow_nan=False, ensure_ascii=True, separators=(",", ":")) + "\n").encode(
+        "ascii"
+    )
+
+
+class FeedbackLog:
+    """An append-only JSON Lines log of episodes and feedback (see the module docstring for the format).
+
+    path: the file; created (with its folder) when missing if ``create`` is True, else FileNotFoundError.
+    metadata: for a new or empty file, written as the header line (e.g. the seed and settings of the session);
+        for an existing log it must equal the stored header's metadata, or ValueError.
+
+    After opening, ``recovered_torn_line`` is True when a torn last line was cut away; ``torn_bytes`` holds
+    the bytes that were removed. Two objects on one file never interleave partial lines (each entry is one
+    ``write`` in append mode), but neither sees the other's entries until reopened.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, create: bool = True, metadata: Mapping | None = None):
+        self.path = Path(path)
+        self.recovered_torn_line = False
+        self.torn_bytes = b""
+        self._metadata: dict | None = None
+        self._episodes: dict[int, LoggedEpisode] = {}
+        self._feedback: list[Record] = []
+        if not self.path.exists():
+            if not create:
+                raise FileNotFoundError(f"no feedback log at {self.path} (pass create=True to start one)")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.touch()
+        self._load()
+        if metadata is not None:
+            wanted = _json_ready(dict(metadata), "metadata")
+            if self._metadata is None:
+                if self._episodes or self._feedback:
+                    raise ValueError(
+                        f"{self.path} already has entries but no header; metadata can only be "
+                        "written as the first line of a new log"
+                    )
+                self._metadata = wanted
+                self._write({"kind": "header", "format": FORMAT, "version": VERSION, "metadata": wanted})
+            elif wanted != self._metadata:
+                raise ValueError(
+                    f"metadata {wanted!r} differs from the metadata {self._metadata!r} stored in {self.path}"
+                )
+
+    # -- reading ---------------------------------------------------------------------------------------------
+
+    def _load(self) -> None:
+        data = self.path.read_bytes()
+        lines = data.split(b"\n")
+        tail = lines.pop()  # the bytes after the last newline: empty unless the last write was interrupted
+        torn = False
+        if tail:
+            try:
+                torn = not isinstance(json.loads(tail), dict)
+            except ValueError:
+                torn = True
+            if not torn:
+                # The whole entry reached the disk but its newline did not: keep it and finish the line.
+                lines.append(tail)
+        for number, line in enumerate(lines, start=1):
+            try:
+                entry = json.loads(line)
+                if not isinstance(entry, dict):
+                    raise ValueError(f"expected a JSON object, got {type(entry).__name__}")
+                self._ingest(entry, first=number == 1)
+            except ValueError as exc:
+                raise ValueError(
+                    f"{self.path}: line {number} is corrupt ({exc}); the log was left as it is"
+                ) from None
+        # Repair the file only once every complete line has been read without error.
+        if tail and torn:
+            self.recovered_torn_line = True
+            self.torn_bytes = tail
+            with open(self.path, "r+b") as f:
+                f.truncate(len(data) - len(tail))
+                f.flush()
+                os.fsync(f.fileno())
+        elif tail:
+            with open(self.path, "ab") as f:
+                f.write(b"\n")
+                f.flush()
+                os.fsync(f.fileno())
+
+    def _ingest(self, entry: dict, *, first: bool) -> None:
+        kind = entry.get("kind")
+        if kind == "header":
+            if not first:
+                raise ValueError("a header is allowed on the first line only")
+            if entry.get("format") != FORMAT or entry.get("version") != VERSION:
+                raise ValueError(f"not a {FORMAT} version {VERSION} header: {entry!r}")
+            self._metadata = dict(entry.get("metadata") or {})
+        elif kind == "episode":
+            episode = self._make_episode(
+                entry.get("episode_id"),
+                entry.get("context"),
+                entry.get("omega"),
+                entry.get("metrics"),
+                entry.get("extra"),
+            )
+            self._episodes[episode.episode_id] = episode
+        elif kind in KINDS:
+            record = record_from_dict(entry)
+            self._check_refers_to_logged(record)
+            self._feedback.append(record)
+        else:
+            raise ValueError(f"unknown kind {kind!r}; the kinds are: header, episode, {', '.join(KINDS)}")
+
+    # -- the state -------------------------------------------------------------------------------------------
+
+    @property
+    def metadata(self) -> dict:
+        """The header's metadata (empty when the log has no header)."""
+        return dict(self._metadata or {})
+
+    @property
+    def episodes(self) -> tuple[LoggedEpisode, ...]:
+        """The logged episodes, in the order they were added."""
+        return tuple(self._episodes.values())
+
+    @property
+    def feedback(self) -> tuple[Record, ...]:
+        """The feedback records, in the order they were given."""
+        return tuple(self._feedback)
+
+    def episode(self, episode_id: int) -> LoggedEpisode:
+        """The logged episode with this id; ValueError when there is none."""
+        if episode_id not in self._episodes:
+            raise ValueError(f"episode {episode_id!r} is not in the log; logged ids: {self._id_summary()}")
+        return self._episodes[episode_id]
+
+    def next_episode_id(self) -> int:
+        """One more than the largest logged episode id (0 for an empty log)."""
+        return max(self._episodes, default=-1) + 1
+
+    def episode_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``ids (E,)``, ``contexts (E,)`` hand speeds in m/s, ``omegas (E, 7)`` in the paper's units."""
+        eps = self.episodes
+        ids = np.array([e.episode_id for e in eps], dtype=np.int64)
+        contexts = np.array([e.context for e in eps], dtype=float)
+        omegas = np.array([e.omega_array for e in eps], dtype=float).reshape(-1, params.DIM)
+        return ids, contexts, omegas
+
+    def gp_data(self, *, implied_preferences: bool = False):
+        """The GP's data for the logged episodes in log order; see :func:`records.to_gp_data`."""
+        return to_gp_data(
+            self._feedback, [e.episode_id for e in self.episodes], implied_preferences=implied_preferences
+        )
+
+    def __len__(self) -> int:
+        return len(self._episodes) + len(self._feedback)
+
+    # -- writing ---------------------------------------------------------------------------------------------
+
+    def add_episode(
+        self,
+        episode_id: int,
+        context: float,
+        omega,
+        metrics: Mapping | Metrics | None = None,
+        extra: Mapping | None = None,
+    ) -> LoggedEpisode:
+        """Log an episode before any feedback about it.
+
+        episode_id: a new non-negative id (a repeated id raises ValueError; see :meth:`next_episode_id`);
+        context: hand speed s in m/s, in [0.1, 1.0]; omega: (7,) array or mapping by name, the paper's units;
+        metrics: a mapping or :class:`Metrics` (SI); extra: JSON-ready extras.
+        """
+        episode = self._make_episode(episode_id, context, omega, metrics, extra)
+        if episode.episode_id in self._episodes:
+            raise ValueError(
+                f"episode {episode.episode_id} is already in the log; the next free id is "
+                f"{self.next_episode_id()}"
+            )
+        self._write(episode.to_dict())
+        self._episodes[episode.episode_id] = episode
+        return episode
+
+    def append(self, record: Record) -> None:
+        """Log one feedback record; it must refer to logged episodes (else ValueError, file untouched)."""
+        if not is_record(record):
+            raise ValueError(
+                f"{record!r} is not a feedback record; expected one of Rating, Preference, Same, Skip"
+            )
+        self._check_refers_to_logged(record)
+        self._write(record_to_dict(record))
+        self._feedback.append(record)
+
+    def _make_episode(self, episode_id, context, omega, metrics, extra) -> LoggedEpisode:
+        episode_id = _episode_id("episode_id", episode_id)
+        if isinstance(context, bool) or not isinstance(context, int | float | np.floating | np.integer):
+            raise ValueError(
+                f"context = {context!r} is not a hand speed in m/s (a number in "
+                f"[{params.SPEED_MIN}, {params.SPEED_MAX}])"
+            )
+        context = params.validate_speed(context)
+        if omega is None:
+            raise ValueError("omega is required: the 7 controller parameters, by name or as an array")
+        omega = params.as_dict(params.validate(omega))
+        if isinstance(metrics, Metrics):
+            metrics = metrics.to_dict()
+        if metrics is not None and not isinstance(metrics, Mapping):
+            raise ValueError(f"metrics = {metrics!r} must be a mapping (or a Metrics record)")
+        if extra is not None and not isinstance(extra, Mapping):
+            raise ValueError(f"extra = {extra!r} must be a mapping")
+        return LoggedEpisode(
+            episode_id,
+            context,
+            omega,
+            _json_ready(dict(metrics or {}), "metrics"),
+            _json_ready(dict(extra or {}), "extra"),
+        )
+
+    def _check_refers_to_logged(self, record: Record) -> None:
+        missing = [i for i in record.episode_ids if i not in self._episodes]
+        if missing:
+            raise ValueError(
+                f"{record!r} refers to episode ids {missing} that are not in the log; an answer must "
+                f"refer to a logged episode (logged ids: {self._id_summary()})"
+            )
+
+    def _id_summary(self) -> str:
+        ids = sorted(self._episodes)
+        if not ids:
+            return "none"
+        return ", ".join(map(str, ids)) if len(ids) <= 10 else f"{ids[0]}..{ids[-1]} ({len(ids)} episodes)"
+
+    def _write(self, entry: dict) -> None:
+        data = _encode(entry)
+        # O_APPEND makes every write land at the current end of the file, even with a second writer.
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        try:
+            written = os.write(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        if written != len(data):
+            raise OSError(
+                f"only {written} of {len(data)} bytes reached {self.path}; the next open recovers it"
+            )

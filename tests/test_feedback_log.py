@@ -1,0 +1,206 @@
+"""The feedback log: round trip, torn-line recovery, rejected input leaves the file untouched, resume."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from handover_tutorial import params
+from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.records import Preference, Rating, Same, Skip
+from handover_tutorial.sim.record import Metrics
+
+METRICS = {"handover_time": 0.56, "peak_force": 39.4, "peak_torque": 5.5, "peak_force_rate": 250.0,
+           "time_to_peak_force": 0.3, "outcome": "success"}
+
+
+def _fill(log, n=3):
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        omega = params.clip_to_bounds(rng.normal(params.INITIAL_MEAN, params.INITIAL_STD))
+        log.add_episode(log.next_episode_id(), 0.1 + 0.3 * i, omega, METRICS, {"seed": i})
+
+
+def _assert_valid_jsonl(path):
+    data = path.read_bytes()
+    assert data.endswith(b"\n")
+    return [json.loads(line) for line in data.decode("ascii").splitlines()]
+
+
+def test_round_trip(tmp_path):
+    path = tmp_path / "session" / "log.jsonl"
+    log = FeedbackLog(path, metadata={"seed": 7, "L": 40})
+    _fill(log)
+    records = [Rating(0, 7), Preference(1, 0), Same(2, 1), Skip(2)]
+    for r in records:
+        log.append(r)
+    again = FeedbackLog(path)
+    assert again.metadata == {"seed": 7, "L": 40}
+    assert again.episodes == log.episodes
+    assert list(again.feedback) == records
+    assert again.next_episode_id() == 3
+    assert again.episode(1).context == pytest.approx(0.4)
+    assert again.recovered_torn_line is False
+    lines = _assert_valid_jsonl(path)
+    assert [e["kind"] for e in lines] == ["header", "episode", "episode", "episode", "rating", "preference",
+                                          "same", "skip"]
+
+
+def test_episode_arrays_and_gp_data_for_resuming(tmp_path):
+    log = FeedbackLog(tmp_path / "log.jsonl")
+    _fill(log)
+    log.append(Rating(2, 9))
+    log.append(Preference(0, 1))
+    reopened = FeedbackLog(tmp_path / "log.jsonl")
+    ids, contexts, omegas = reopened.episode_arrays()
+    assert ids.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(contexts, [0.1, 0.4, 0.7])
+    assert omegas.shape == (3, params.DIM)
+    np.testing.assert_allclose(omegas[1], log.episode(1).omega_array)
+    prefs, (r_idx, r_val) = reopened.gp_data()
+    assert prefs.tolist() == [[0, 1]] and r_idx.tolist() == [2] and r_val.tolist() == [9.0]
+
+
+def test_metrics_record_and_nan_are_stored_as_json(tmp_path):
+    log = FeedbackLog(tmp_path / "log.jsonl")
+    failed = Metrics(math.nan, 30.0, 4.0, 100.0, math.nan, "no_release")
+    log.add_episode(0, 0.5, params.INITIAL_MEAN, failed, {"note": np.float64(1.5), "series": np.arange(3)})
+    text = (tmp_path / "log.jsonl").read_text()
+    assert "NaN" not in text
+    ep = FeedbackLog(tmp_path / "log.jsonl").episode(0)
+    assert ep.metrics["handover_time"] is None and ep.metrics["outcome"] == "no_release"
+    assert ep.extra == {"note": 1.5, "series": [0, 1, 2]}
+
+
+def test_torn_last_line_is_recovered_and_the_log_stays_usable(tmp_path):
+    path = tmp_path / "log.jsonl"
+    log = FeedbackLog(path)
+    _fill(log)
+    log.append(Rating(0, 5))
+    log.append(Preference(2, 1))
+    complete = path.read_bytes()
+    torn = b'{"kind":"rating","episode_id":1,"va'
+    with open(path, "ab") as f:
+        f.write(torn)
+
+    recovered = FeedbackLog(path)
+    assert recovered.recovered_torn_line is True
+    assert recovered.torn_bytes == torn
+    assert path.read_bytes() == complete
+    assert list(recovered.feedback) == [Rating(0, 5), Preference(2, 1)]
+    assert len(recovered.episodes) == 3
+
+    recovered.append(Rating(1, 8))
+    lines = _assert_valid_jsonl(path)
+    assert lines[-1] == {"kind": "rating", "episode_id": 1, "value": 8}
+    assert list(FeedbackLog(path).feedback)[-1] == Rating(1, 8)
+
+
+def test_a_complete_last_entry_missing_only_its_newline_is_kept(tmp_path):
+    path = tmp_path / "log.jsonl"
+    log = FeedbackLog(path)
+    _fill(log, 1)
+    with open(path, "ab") as f:
+        f.write(b'{"kind":"rating","episode_id":0,"value":6}')
+    reopened = FeedbackLog(path)
+    assert reopened.recovered_torn_line is False
+    assert list(reopened.feedback) == [Rating(0, 6)]
+    _assert_valid_jsonl(path)
+
+
+@pytest.mark.parametrize("bad_line", [b"{not json", b'{"kind":"rating","episode_id":0,"value":11}', b"[1]",
+                                      b'{"kind":"rating","episode_id":42,"value":5}', b""])
+def test_a_corrupt_line_in_the_middle_names_its_number_and_changes_nothing(tmp_path, bad_line):
+    path = tmp_path / "log.jsonl"
+    log = FeedbackLog(path)
+    _fill(log, 2)  # lines 1 and 2
+    with open(path, "ab") as f:
+        f.write(bad_line + b"\n" + b'{"kind":"rating","episode_id":0,"value":6}\n' + b'{"kind":"ski')
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match="line 3"):
+        FeedbackLog(path)
+    assert path.read_bytes() == before  # not even the torn tail was cut
+
+
+def test_rejected_input_leaves_the_file_byte_for_byte_unchanged(tmp_path):
+    path = tmp_path / "log.jsonl"
+    log = FeedbackLog(path)
+    _fill(log, 2)
+    log.append(Rating(0, 4))
+    before = path.read_bytes()
+    attempts = [
+        lambda: log.append(Rating(0, 0)),
+        lambda: log.append(Rating(0, 11)),
+        lambda: log.append(Rating(0, 7.5)),
+        lambda: log.append(Rating(0, math.nan)),
+        lambda: log.append(Rating(5, 7)),  # unknown episode
+        lambda: log.append(Preference(1, 9)),  # unknown episode
+        lambda: log.append(Preference(1, 1)),  # self-preference
+        lambda: log.append(Same(0, 0)),
+        lambda: log.append({"kind": "rating", "episode_id": 0, "value": 5}),  # not a record
+        lambda: log.add_episode(0, 0.5, params.INITIAL_MEAN, METRICS),  # repeated id
+        lambda: log.add_episode(2, 1.5, params.INITIAL_MEAN, METRICS),  # speed out of range
+        lambda: log.add_episode(2, 0.5, params.as_array(d_min=700.0), METRICS),  # d_min > d_max
+        lambda: log.add_episode(2, 0.5, np.ones(3), METRICS),  # wrong shape
+        lambda: log.add_episode(2, 0.5, params.INITIAL_MEAN, METRICS, {"f": object()}),  # not JSON
+        lambda: log.add_episode(-1, 0.5, params.INITIAL_MEAN, METRICS),
+    ]
+    for attempt in attempts:
+        with pytest.raises(ValueError):
+            attempt()
+        assert path.read_bytes() == before
+    assert list(log.feedback) == [Rating(0, 4)] and len(log.episodes) == 2
+    assert list(FeedbackLog(path).feedback) == [Rating(0, 4)]
+
+
+def test_unknown_episode_error_says_an_answer_must_refer_to_a_logged_episode(tmp_path):
+    log = FeedbackLog(tmp_path / "log.jsonl")
+    with pytest.raises(ValueError, match="logged episode"):
+        log.append(Rating(0, 5))
+
+
+def test_resume_continues_ids_and_appends_after_the_old_entries(tmp_path):
+    path = tmp_path / "log.jsonl"
+    first = FeedbackLog(path, metadata={"seed": 1})
+    _fill(first, 2)
+    first.append(Rating(1, 3))
+    resumed = FeedbackLog(path, metadata={"seed": 1})
+    assert resumed.next_episode_id() == 2
+    _fill(resumed, 1)
+    resumed.append(Preference(2, 1))
+    final = FeedbackLog(path, create=False)
+    assert [e.episode_id for e in final.episodes] == [0, 1, 2]
+    assert list(final.feedback) == [Rating(1, 3), Preference(2, 1)]
+
+
+def test_metadata_must_match_an_existing_header(tmp_path):
+    path = tmp_path / "log.jsonl"
+    FeedbackLog(path, metadata={"seed": 1})
+    with pytest.raises(ValueError, match="metadata"):
+        FeedbackLog(path, metadata={"seed": 2})
+    headerless = tmp_path / "plain.jsonl"
+    _fill(FeedbackLog(headerless), 1)
+    with pytest.raises(ValueError, match="header"):
+        FeedbackLog(headerless, metadata={"seed": 1})
+    assert FeedbackLog(headerless).metadata == {}
+
+
+def test_create_false_requires_an_existing_file(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        FeedbackLog(tmp_path / "missing.jsonl", create=False)
+    assert not (tmp_path / "missing.jsonl").exists()
+
+
+def test_two_logs_on_one_file_never_interleave_partial_lines(tmp_path):
+    path = tmp_path / "log.jsonl"
+    _fill(FeedbackLog(path), 3)
+    a, b = FeedbackLog(path), FeedbackLog(path)
+    for i in range(20):
+        a.append(Rating(i % 3, 1 + i % 10))
+        b.append(Preference((i + 1) % 3, i % 3))
+    lines = _assert_valid_jsonl(path)
+    assert len(lines) == 3 + 40
+    merged = FeedbackLog(path)
+    assert sum(isinstance(r, Rating) for r in merged.feedback) == 20
+    assert sum(isinstance(r, Preference) for r in merged.feedback) == 20
