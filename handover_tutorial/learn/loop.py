@@ -86,7 +86,7 @@ class UpdateRecord:
     policy_after: dict  # π after the C-REPS update
     kl: float  # KL of the C-REPS weights (≈ ε when the bound is active)
     effective_sample_size: float
-    eta: float
+    eta: float | None  # None when the rewards were constant (uniform weights)
     hyperparameters: dict
 
     def to_dict(self) -> dict:
@@ -262,12 +262,16 @@ class LearningLoop:
             policy_after=self.policy.to_dict(),
             kl=float(diagnostics.kl),
             effective_sample_size=float(diagnostics.effective_sample_size),
-            eta=float(diagnostics.eta),
-            hyperparameters=gp.hyperparameters() if hasattr(gp, "hyperparameters") else {},
+            eta=float(diagnostics.eta) if np.isfinite(diagnostics.eta) else None,
+            hyperparameters=_json_ready(gp.hyperparameters),
         )
         self.history.append(record)
         self._batch_start = self.n_episodes
         return record
+
+
+def _json_ready(values: dict) -> dict:
+    return {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray | np.generic) else v) for k, v in values.items()}
 
 
 def _ids_of(record) -> tuple[int, ...]:

@@ -1,0 +1,119 @@
+"""The learning loop of the paper's Table 1 on a toy contextual problem, without a simulator."""
+
+from concurrent.futures import ThreadPoolExecutor
+from functools import partial
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from handover_tutorial.feedback.records import Preference, Rating
+from handover_tutorial.learn.loop import LearningLoop, LoopSettings, run_trial, run_trials
+from handover_tutorial.learn.policy import LinearGaussianPolicy
+
+# A hidden optimum that moves with the context, like the handover's parameters move with hand speed.
+A0 = np.array([0.3, 0.7])
+A1 = np.array([0.4, -0.3])
+
+
+def toy_quality(context, omega):
+    target = A0 + A1 * float(context[0])
+    return float(9.0 - 12.0 * np.sum((omega - target) ** 2))
+
+
+def toy_runner(episode_id, context, omega, seed):
+    return {"quality": toy_quality(context, omega)}
+
+
+def make_toy_rater(seed):
+    rng = np.random.default_rng(seed)
+
+    def rater(episode_id, result, context, previous):
+        q = result["quality"]
+        if previous is None or q > 8.0 or q < 3.0:
+            return [Rating(episode_id, int(np.clip(np.rint(q + rng.normal(0, 0.5)), 1, 10)))]
+        q_prev = previous[1]["quality"]
+        better = rng.random() < norm.cdf((q - q_prev) / (np.sqrt(2) * 0.5))
+        return [Preference(episode_id, previous[0]) if better else Preference(previous[0], episode_id)]
+
+    return rater
+
+
+def toy_policy():
+    return LinearGaussianPolicy(a=[0.8, 0.2], A=np.zeros((2, 1)), Sigma=np.diag([0.15**2, 0.15**2]))
+
+
+SETTINGS = LoopSettings(n_updates=6, first_batch=20, batch=10, n_artificial=300, epsilon=0.75, context_low=0.0,
+                        context_high=1.0, gp_restarts=1)
+
+
+def toy_trial(seed, settings=SETTINGS):
+    return run_trial(toy_runner, make_toy_rater(seed), toy_policy(), settings, seed,
+                     true_quality=lambda result, context: result["quality"])
+
+
+def test_learning_from_noisy_feedback_improves_the_true_quality():
+    result = toy_trial(3)
+    truth = [u.true_quality for u in result.updates]
+    estimate = [u.expected_reward for u in result.updates]
+    assert truth[-1] > truth[0] + 1.0, truth
+    assert estimate[-1] > estimate[0], estimate
+    # The learned mean moved towards the hidden optimum a*(s) = A0 + A1 s at both ends of the context range.
+    final = LinearGaussianPolicy.from_dict(result.policy)
+    start = toy_policy()
+    for s in (0.0, 1.0):
+        target = A0 + A1 * s
+        assert np.linalg.norm(final.mean([[s]])[0] - target) < np.linalg.norm(start.mean([[s]])[0] - target)
+
+
+def test_update_records_follow_the_papers_table():
+    result = toy_trial(0, LoopSettings(n_updates=3, first_batch=12, batch=5, n_artificial=100, context_low=0.0,
+                                       context_high=1.0, optimize_hyperparameters=False))
+    assert [u.n_episodes for u in result.updates] == [12, 17, 22]
+    assert [u.update for u in result.updates] == [1, 2, 3]
+    assert len(result.episodes) == 22
+    for u in result.updates:
+        assert abs(u.kl - 0.75) < 0.01 * 0.75 or u.kl < 0.75
+        assert 1.0 <= u.effective_sample_size <= 100
+
+
+def test_same_seed_same_trial_and_executor_matches_sequential():
+    settings = LoopSettings(n_updates=2, first_batch=10, batch=5, n_artificial=100, context_low=0.0,
+                            context_high=1.0, optimize_hyperparameters=False)
+    trial = partial(toy_trial, settings=settings)
+    sequential = run_trials(trial, [1, 2])
+    with ThreadPoolExecutor(2) as pool:
+        parallel = run_trials(trial, [1, 2], executor=pool)
+    for a, b in zip(sequential, parallel, strict=True):
+        assert a.to_dict() == b.to_dict()
+    assert sequential[0].to_dict() != sequential[1].to_dict()
+
+
+def test_step_by_step_use_guards_its_order():
+    loop = LearningLoop(toy_policy(), LoopSettings(n_updates=1, first_batch=2, batch=1, n_artificial=50,
+                                                   context_low=0.0, context_high=1.0,
+                                                   optimize_hyperparameters=False), seed=0)
+    first = loop.propose()
+    assert loop.propose() == first  # asking again shows the same episode
+    with pytest.raises(RuntimeError, match="not complete"):
+        loop.update()
+    loop.record_episode(first)
+    with pytest.raises(ValueError, match="episode 5"):
+        loop.add_feedback([Rating(5, 7)])
+    loop.add_feedback([Rating(first.episode_id, 7)])
+    second = loop.propose()
+    loop.record_episode(second)
+    loop.add_feedback([Preference(second.episode_id, first.episode_id)])
+    with pytest.raises(RuntimeError, match="batch is complete"):
+        loop.propose()
+    record = loop.update()
+    assert record.n_episodes == 2 and loop.done
+    with pytest.raises(RuntimeError, match="finished"):
+        loop.propose()
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="batch = 0"):
+        LoopSettings(batch=0)
+    with pytest.raises(ValueError, match="epsilon"):
+        LoopSettings(epsilon=-1.0)
