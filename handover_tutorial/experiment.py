@@ -61,7 +61,7 @@ class _LoggedRater:
         records = self.rater.feedback(episode_id, result["metrics"], result["speed"], previous=prev)
         if self.log is not None:
             quality = self.rater.true_quality(result["metrics"], result["speed"])
-            self.log.add_episode(episode_id, list(map(float, context)), result["omega"], result["metrics"],
+            self.log.add_episode(episode_id, float(context[0]), result["omega"], result["metrics"],
                                  {"true_quality": quality})
             for record in records:
                 self.log.append(record)

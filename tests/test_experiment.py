@@ -1,0 +1,103 @@
+"""The experiment's wiring (rater, feedback logs, summary, figures), on a fast synthetic handover.
+
+The real simulated handover is exercised by the episode tests and by the end-to-end test of the command line;
+here a closed-form stand-in with the same outputs keeps the learning runs short.
+"""
+
+import json
+import math
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from handover_tutorial import params as P
+from handover_tutorial.experiment import format_table, gp_inputs, one_trial, run_experiment
+from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.learn.loop import LoopSettings
+
+
+def synthetic_handover(episode_id, context, omega, seed):
+    """Metrics that respond to the parameters like the real system: stiff y and soft x/rot are faster."""
+    rng = np.random.default_rng(seed)
+    speed = float(context[0])
+    w = P.as_dict(omega)
+    time = 0.35 + 0.4 * (450.0 / w["stiffness_y"]) * (1 - 0.4 * speed) + 0.05 * abs(w["finger_slope"] - 3.6)
+    force = 20 + 0.04 * w["stiffness_x"] * (0.3 + speed) + 4.0 * w["stiffness_rot"] + rng.normal(0, 1.0)
+    outcome = "no_release" if time > 1.6 else "success"
+    return {
+        "speed": speed,
+        "metrics": {
+            "handover_time": time if outcome == "success" else None,
+            "peak_force": force,
+            "peak_torque": 3.0 + 0.8 * w["stiffness_rot"],
+            "peak_force_rate": 6.0 * force,
+            "time_to_peak_force": 0.3,
+            "outcome": outcome,
+        },
+    }
+
+
+SHORT = LoopSettings(n_updates=3, first_batch=12, batch=6, n_artificial=150, gp_restarts=1)
+
+
+def test_gp_inputs_are_in_the_unit_box():
+    X = gp_inputs(np.array([[0.1], [1.0]]), np.vstack([P.LOWER, P.UPPER]))
+    np.testing.assert_allclose(X, [[0.0] * 8, [1.0] * 8])
+
+
+def test_trial_writes_a_feedback_log_that_replays_the_trial(tmp_path):
+    result = one_trial(4, settings=SHORT, out_dir=str(tmp_path), runner=synthetic_handover)
+    log = FeedbackLog(tmp_path / "feedback_seed4.jsonl", create=False)
+    assert len(log.episodes) == 24 == len(result.episodes)
+    assert [e.episode_id for e in log.episodes] == list(range(24))
+    assert len(log.feedback) >= 24  # one answer or more per episode
+    np.testing.assert_allclose(log.episodes[5].omega_array, result.episodes[5]["omega"])
+
+
+def test_experiment_summary_has_the_papers_figures_and_is_json(tmp_path):
+    with ThreadPoolExecutor(2) as pool:
+        summary = run_experiment(2, 3, seed=10, settings=SHORT, executor=pool, runner=synthetic_handover)
+    text = json.dumps(summary, allow_nan=False)
+    assert json.loads(text)["settings"]["trials"] == 2
+    for key in ("initial_reward", "final_reward", "initial_true_quality", "final_true_quality"):
+        assert 1.0 <= summary[key] <= 10.0, key
+    assert len(summary["learned_mean"]) == len(summary["learned_A"]) == 7
+    assert [len(t["expected_reward"]) for t in summary["trials"]] == [3, 3]
+    assert summary["trials"][0]["episodes"] == [12, 18, 24]
+    again = run_experiment(2, 3, seed=10, settings=SHORT, runner=synthetic_handover)
+    assert again == summary  # a process pool, a thread pool or none: the same seeds give the same result
+    table = format_table(summary)
+    assert "6.8" in table and "stiffness_y" in table and "1.29" in table
+
+
+def test_learning_improves_the_synthetic_handover():
+    settings = LoopSettings(n_updates=6, first_batch=30, batch=10, n_artificial=300, gp_restarts=1)
+    summary = run_experiment(1, 6, seed=1, settings=settings, runner=synthetic_handover)
+    assert summary["final_true_quality"] > summary["initial_true_quality"] + 0.5
+    y = P.NAMES.index("stiffness_y")
+    assert summary["learned_mean"][y] + 0.5 * summary["learned_A"][y] > P.INITIAL_MEAN[y]
+
+
+def test_figures_are_written(tmp_path):
+    from handover_tutorial import plots
+
+    summary = run_experiment(2, 2, seed=0, settings=SHORT, runner=synthetic_handover)
+    written = plots.save_experiment_figures(summary, tmp_path)
+    assert [p.name for p in written] == ["learning_curve.png", "policy_parameters.png"]
+    for path in written:
+        assert path.stat().st_size > 10_000
+
+
+def test_confidence_band():
+    from handover_tutorial.plots import confidence_band
+
+    mean, low, high = confidence_band(np.array([[1.0, 2.0], [3.0, 4.0], [2.0, 3.0]]))
+    np.testing.assert_allclose(mean, [2.0, 3.0])
+    half = 4.302652729911275 * 1.0 / math.sqrt(3)  # t(0.975, 2) * std / sqrt(n)
+    np.testing.assert_allclose(high - mean, half)
+    np.testing.assert_allclose(mean - low, half)
+    single = confidence_band(np.array([[1.0, 2.0]]))
+    np.testing.assert_allclose(single[1], single[2])
+    with pytest.raises(ValueError, match="n_trials"):
+        confidence_band(np.array([1.0, 2.0]))
