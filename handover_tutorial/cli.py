@@ -88,13 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _episode(args: argparse.Namespace) -> int:
-    from handover_tutorial.sim.episode import run_episode
-
     overrides = dict(args.param)
     try:
         omega = P.validate(P.as_array(overrides))
     except ValueError as error:
         raise UserError(str(error)) from None
+    from handover_tutorial.sim.episode import run_episode  # after validation: a mistake costs no PyBullet start
+
     episode = run_episode(omega, args.speed, seed=args.seed, gui=args.gui)
     metrics = episode.metrics.to_dict()
     if args.gif:

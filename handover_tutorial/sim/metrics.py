@@ -1,0 +1,152 @@
+"""The metrics of one handover, computed the way the authors measured them on the real robot.
+
+Chapter 4 ("One handover") derives this module. The real trials logged the wrist force/torque sensor at 50 Hz
+and timed everything from the first sample with |F| > 5 N. A simulation steps much faster, so the signal is
+first brought to the sensor's rate by averaging within each 1/50 s bin (what a sensor's anti-aliasing does),
+and each bin is stamped with the mean time of its samples: for a signal that is linear within a bin the
+average is then exactly its value at that time, so no bin-width delay enters the timings.
+
+From the 50 Hz series:
+
+- contact start: the first bin with |F| > contact_threshold;
+- handover time: release time − contact start;
+- peak force and peak torque: the largest |F| and |τ| over the whole record;
+- peak force rate (the paper's "jerk"): the largest rise of |F| per second between consecutive bins; the fall
+  at the release is not counted;
+- time to peak force: from contact start to the bin with the largest |F|.
+
+Timings are NaN when they are undefined: no contact, no release (``release_time`` None or NaN), or a release
+before contact (the bottle was let go before the person touched it, e.g. a drop). The peaks are always
+defined, except for an ``"unstable"`` episode whose record is not finite from its first sample: an unstable
+record is cut at its first sample that is not finite (any other outcome with such samples raises ValueError).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from handover_tutorial.sim.record import Metrics
+
+#: The real sensor log's rate and the contact threshold of the paper's trials.
+SAMPLE_RATE = 50.0  # Hz
+CONTACT_THRESHOLD = 5.0  # N
+
+
+def resample(time, values, sample_rate: float = SAMPLE_RATE) -> tuple[np.ndarray, np.ndarray]:
+    """Average a signal within bins of 1/sample_rate s starting at time[0].
+
+    time: (T,) strictly increasing, in s; values: (T,) or (T, k). Returns (bin_times (B,), bin_values (B,) or
+    (B, k)), one row per non-empty bin, each stamped with the mean time of its samples. A signal already
+    slower than sample_rate comes back unchanged.
+    """
+    time = _check_time(time)
+    values = np.asarray(values, dtype=float)
+    if values.shape[:1] != time.shape:
+        raise ValueError(f"values must have {time.shape[0]} rows to match time; got shape {values.shape}")
+    if not (math.isfinite(sample_rate) and sample_rate > 0):
+        raise ValueError(f"sample_rate = {sample_rate} Hz must be finite and > 0")
+    # Bin index of each sample; the tiny shift keeps a sample exactly on a bin edge in the later bin.
+    index = np.floor((time - time[0]) * sample_rate + 1e-9).astype(np.int64)
+    starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])
+    counts = np.diff(np.r_[starts, time.shape[0]])
+    bin_times = np.add.reduceat(time, starts) / counts
+    shape = (-1,) + (1,) * (values.ndim - 1)
+    bin_values = np.add.reduceat(values, starts, axis=0) / counts.reshape(shape)
+    return bin_times, bin_values
+
+
+def compute_metrics(
+    time,
+    interaction_force,
+    interaction_torque,
+    release_time: float | None,
+    outcome: str,
+    sample_rate: float = SAMPLE_RATE,
+    contact_threshold: float = CONTACT_THRESHOLD,
+) -> Metrics:
+    """The handover metrics of one episode (see the module docstring).
+
+    time: (T,) strictly increasing, in s; interaction_force: (T, 3) in N and interaction_torque: (T, 3) in Nm,
+    the wrist reading with the static hold subtracted (any frame: only magnitudes are used); release_time: s,
+    when the robot let go, or None; outcome: one of ``record.OUTCOMES``; sample_rate: Hz of the sensor log;
+    contact_threshold: N. Returns :class:`~handover_tutorial.sim.record.Metrics` in SI units.
+    Raises ValueError on mismatched shapes, unsorted time, non-finite samples (allowed only for an
+    ``"unstable"`` outcome), or a release time outside the record.
+    """
+    time = _check_time(time)
+    force = _check_series(interaction_force, time, "interaction_force", allow_nonfinite=outcome == "unstable")
+    torque = _check_series(
+        interaction_torque, time, "interaction_torque", allow_nonfinite=outcome == "unstable"
+    )
+    if outcome == "unstable":
+        # The physics blew up: keep the record up to the first sample that is not finite.
+        finite = np.all(np.isfinite(force), axis=1) & np.all(np.isfinite(torque), axis=1)
+        keep = int(np.argmin(finite)) if not finite.all() else time.shape[0]
+        if keep == 0:
+            nan = math.nan
+            return Metrics(nan, nan, nan, nan, nan, outcome)
+        time, force, torque = time[:keep], force[:keep], torque[:keep]
+        if release_time is not None and not math.isnan(release_time) and release_time > time[-1]:
+            release_time = None
+    if not (math.isfinite(contact_threshold) and contact_threshold >= 0):
+        raise ValueError(f"contact_threshold = {contact_threshold} N must be finite and >= 0")
+    if release_time is not None and not math.isnan(release_time):
+        if not (time[0] <= release_time <= time[-1]):
+            raise ValueError(
+                f"release_time = {release_time} s is outside the record [{time[0]:g}, {time[-1]:g}] s"
+            )
+
+    bin_times, bins = resample(time, np.hstack([force, torque]), sample_rate)
+    force_mag = np.linalg.norm(bins[:, :3], axis=1)
+    torque_mag = np.linalg.norm(bins[:, 3:], axis=1)
+    peak = int(np.argmax(force_mag))
+    rates = np.diff(force_mag) / np.diff(bin_times)
+    peak_force_rate = max(0.0, float(rates.max())) if rates.size else math.nan
+
+    contact = np.flatnonzero(force_mag > contact_threshold)
+    nan = math.nan
+    if contact.size == 0:
+        contact_start, time_to_peak = nan, nan
+    else:
+        contact_start = float(bin_times[contact[0]])
+        time_to_peak = float(bin_times[peak]) - contact_start
+    released = release_time is not None and not math.isnan(release_time)
+    if not released or math.isnan(contact_start) or release_time < contact_start:
+        handover_time = nan
+    else:
+        handover_time = float(release_time) - contact_start
+
+    return Metrics(
+        handover_time=handover_time,
+        peak_force=float(force_mag[peak]),
+        peak_torque=float(torque_mag.max()),
+        peak_force_rate=peak_force_rate,
+        time_to_peak_force=time_to_peak,
+        outcome=outcome,
+    )
+
+
+def _check_time(time) -> np.ndarray:
+    time = np.asarray(time, dtype=float)
+    if time.ndim != 1 or time.size == 0:
+        raise ValueError(f"time must be a non-empty 1-D array in s; got shape {time.shape}")
+    if not np.all(np.isfinite(time)):
+        raise ValueError("time contains values that are not finite")
+    steps = np.diff(time)
+    if np.any(steps <= 0):
+        i = int(np.flatnonzero(steps <= 0)[0])
+        raise ValueError(
+            f"time must be strictly increasing; time[{i}] = {time[i]} s, time[{i + 1}] = {time[i + 1]} s"
+        )
+    return time
+
+
+def _check_series(values, time: np.ndarray, name: str, allow_nonfinite: bool = False) -> np.ndarray:
+    values = np.asarray(values, dtype=float)
+    if values.shape != (time.shape[0], 3):
+        raise ValueError(f"{name} must have shape ({time.shape[0]}, 3) to match time; got {values.shape}")
+    if not allow_nonfinite and not np.all(np.isfinite(values)):
+        raise ValueError(f"{name} contains values that are not finite")
+    return values
