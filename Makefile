@@ -34,8 +34,8 @@ lab: install
 
 # The student release of every chapter (solutions and hidden tests removed) in notebooks/release/.
 student: install
-	cd notebooks && ../$(VENV)/bin/nbgrader generate_assignment --all --force
-	cd notebooks && ../$(VENV)/bin/nbgrader release_assignment --all --force 2>/dev/null || true
+	cd notebooks && PATH=$(abspath $(VENV))/bin:$$PATH nbgrader generate_assignment --all --force
+	cd notebooks && PATH=$(abspath $(VENV))/bin:$$PATH nbgrader release_assignment --all --force 2>/dev/null || true
 
 # Every chapter executed with the real settings and rendered to HTML in build/book/.
 book: install

@@ -12,6 +12,7 @@ dependencies:
   - scipy>=1.11
   - matplotlib>=3.8
   - tqdm>=4.66
+  - pillow>=10
   # notebooks
   - ipywidgets>=8.1
   - jupyterlab>=4.1

@@ -83,6 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
     learn.add_argument("--workers", type=_positive_int, default=1, help="trials run in parallel processes (1)")
     learn.add_argument("--seed", type=int, default=0, help="base seed; trial k uses seed + k (default 0)")
+    learn.add_argument("--first-batch", type=_positive_int, default=40,
+                       help="episodes L before the first update (the paper's 40)")
+    learn.add_argument("--batch", type=_positive_int, default=10, help="episodes L before each later update (10)")
+    learn.add_argument("--samples", type=_positive_int, default=500,
+                       help="artificial samples Q per C-REPS update (the paper's 500)")
     learn.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     return parser
 

@@ -247,7 +247,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
     except OSError as error:
         print(f"error: cannot create the output folder {out}: {error.strerror or error}", file=sys.stderr)
         return 2
-    settings = LoopSettings(n_updates=args.updates)
+    settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
+                            n_artificial=args.samples)
     per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1)
     seeds = [args.seed + k for k in range(args.trials)]
     context = multiprocessing.get_context("spawn")

@@ -1,0 +1,403 @@
+"""The rating panel: a person watches a handover, reads its metrics, answers; each answer is logged at once.
+
+Chapter 9 ("Rate it yourself") uses it; chapter 5 ("Feedback") derives the records it writes. The panel shows
+an episode's replay (an animated GIF made from rendered frames, which JupyterLab 4 and VS Code both display in
+an ``ipywidgets.Image``), a small table of its metrics with units, ten rating buttons (1 worst ... 10 best),
+three buttons comparing it with the previous episode ("better", "worse", "about the same"; disabled and hidden
+when there is no previous episode) and "skip".
+
+Nothing here runs a simulator: the panel displays an :class:`EpisodeView` it is given and hands every answer
+to a callback, which returns the next view. :func:`rate` is the same answer without a browser: tests and
+graders call it directly, and the panel's buttons call it too, so the two can never disagree.
+
+Every button carries a stable identity for browser tests: its ``description`` ("1".."10", "better", "worse",
+"about the same", "skip") and a CSS class (``handover-rate-7``, ``handover-better``, ``handover-worse``,
+``handover-same``, ``handover-skip``). The panel itself has the class ``handover-panel``, its episode label
+``handover-episode-label``, its status line ``handover-status`` and its error line ``handover-error``.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import math
+import numbers
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import ipywidgets as widgets
+import numpy as np
+from PIL import Image as PILImage
+
+from handover_tutorial import params
+from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.records import RATING_MAX, RATING_MIN, Preference, Rating, Record, Same, Skip
+from handover_tutorial.sim.record import Episode, Metrics
+
+#: The comparisons with the previous episode that :func:`rate` accepts, and the button text of each.
+PREFERENCES: dict[str, str] = {"better": "better", "worse": "worse", "same": "about the same"}
+
+# Metric name -> (label, unit, format) for the panel's table; SI units, as in Metrics.
+_METRIC_ROWS: tuple[tuple[str, str, str, str], ...] = (
+    ("handover_time", "handover time", "s", "{:.2f}"),
+    ("peak_force", "peak interaction force", "N", "{:.1f}"),
+    ("peak_torque", "peak interaction torque", "Nm", "{:.2f}"),
+    ("peak_force_rate", "peak force rate (jerk)", "N/s", "{:.0f}"),
+    ("time_to_peak_force", "time to force peak", "s", "{:.2f}"),
+)
+
+
+def rate(
+    log: FeedbackLog,
+    episode_id: int,
+    *,
+    rating: int | None = None,
+    preference: str | None = None,
+    previous_id: int | None = None,
+    skip: bool = False,
+) -> list[Record]:
+    """Record a person's answer about episode ``episode_id`` in ``log``; return the records written.
+
+    rating: an absolute rating, an integer from 1 (worst) to 10 (best);
+    preference: "better", "worse" or "same" -- this episode compared with episode ``previous_id``;
+    skip: no answer (the episode still counts as seen); cannot be combined with a rating or a preference.
+    A rating and a preference may be given together (the paper allows both for one sample).
+
+    Every value is checked before anything is written: on a ValueError the log file is unchanged.
+    """
+    if not isinstance(skip, bool):
+        raise ValueError(f"skip = {skip!r} must be True or False")
+    log.episode(episode_id)  # ValueError naming the logged ids when the episode is unknown
+    if skip and (rating is not None or preference is not None):
+        raise ValueError(
+            f"skip=True means no answer, but rating={rating!r} and preference={preference!r} were "
+            "given; give either a skip or an answer"
+        )
+    if not skip and rating is None and preference is None:
+        raise ValueError(
+            f"no answer for episode {episode_id}: give a rating ({RATING_MIN}-{RATING_MAX}), a "
+            f"preference ({', '.join(map(repr, PREFERENCES))}) relative to previous_id, or skip=True"
+        )
+    records: list[Record] = []
+    if skip:
+        records.append(Skip(episode_id))
+    if rating is not None:
+        records.append(Rating(episode_id, rating))
+    if preference is not None:
+        if preference not in PREFERENCES:
+            raise ValueError(f"preference = {preference!r} is not one of {', '.join(map(repr, PREFERENCES))}")
+        if previous_id is None:
+            raise ValueError(
+                f"preference = {preference!r} compares with the previous episode, but previous_id "
+                "is None (the first episode has nothing to compare with)"
+            )
+        log.episode(previous_id)
+        if preference == "better":
+            records.append(Preference(better=episode_id, worse=previous_id))
+        elif preference == "worse":
+            records.append(Preference(better=previous_id, worse=episode_id))
+        else:
+            records.append(Same(first=previous_id, second=episode_id))
+    for record in records:
+        log.append(record)
+    return records
+
+
+def describe(records: Sequence[Record]) -> str:
+    """One line saying what was recorded, e.g. "rated episode 3: 7/10"."""
+    parts = []
+    for r in records:
+        if isinstance(r, Rating):
+            parts.append(f"rated episode {r.episode_id}: {r.value}/{RATING_MAX}")
+        elif isinstance(r, Preference):
+            parts.append(f"episode {r.better} better than episode {r.worse}")
+        elif isinstance(r, Same):
+            parts.append(f"episode {r.second} about the same as episode {r.first}")
+        elif isinstance(r, Skip):
+            parts.append(f"skipped episode {r.episode_id}")
+    return "; ".join(parts) if parts else "nothing recorded"
+
+
+def frames_to_gif(frames: Sequence[np.ndarray], fps: float = 15.0) -> bytes:
+    """An endlessly looping animated GIF of ``frames``: (H, W, 3) uint8 RGB images, all the same size; fps in
+    Hz.
+
+    Raises ValueError for no frames, a wrong shape or dtype, mixed sizes, or fps outside (0, 100].
+    """
+    if not (isinstance(fps, numbers.Real) and math.isfinite(fps) and 0 < fps <= 100):
+        raise ValueError(f"fps = {fps!r} must be a number in (0, 100] frames per second")
+    if len(frames) == 0:
+        raise ValueError("frames is empty: an animation needs at least one (H, W, 3) uint8 frame")
+    first = np.asarray(frames[0])
+    images = []
+    for i, frame in enumerate(frames):
+        frame = np.asarray(frame)
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise ValueError(
+                f"frame {i} has shape {frame.shape} and dtype {frame.dtype}; expected (H, W, 3) uint8"
+            )
+        if frame.shape != first.shape:
+            raise ValueError(f"frame {i} has shape {frame.shape}, frame 0 has {first.shape}; all must match")
+        images.append(PILImage.fromarray(frame, "RGB"))
+    buffer = io.BytesIO()
+    # GIF delays are whole hundredths of a second; PIL rounds the millisecond value itself.
+    images[0].save(
+        buffer, format="GIF", save_all=True, append_images=images[1:], duration=1000.0 / fps, loop=0
+    )
+    return buffer.getvalue()
+
+
+def metrics_table_html(
+    metrics: Metrics | Mapping, context: float | None = None, omega: Mapping[str, float] | None = None
+) -> str:
+    """A small HTML table of an episode's metrics (SI units), its hand speed (m/s) and, when given, the 7
+    controller parameters ω by name in the paper's units. Missing or NaN metrics show as "–"."""
+    values = metrics.to_dict() if isinstance(metrics, Metrics) else dict(metrics)
+    rows = []
+    if context is not None:
+        rows.append(("hand speed s", f"{float(context):.2f}", "m/s"))
+    outcome = values.get("outcome")
+    if outcome is not None:
+        rows.append(("outcome", html.escape(str(outcome).replace("_", " ")), ""))
+    for key, label, unit, fmt in _METRIC_ROWS:
+        v = values.get(key)
+        text = "–" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(float(v))
+        rows.append((label, text, unit))
+    body = "".join(
+        f"<tr><td>{label}</td><td style='text-align:right'>{value}</td><td>{unit}</td></tr>"
+        for label, value, unit in rows
+    )
+    table = f"<table class='handover-metrics'>{body}</table>"
+    if omega:
+        prow = "".join(
+            f"<tr><td>{p.name}</td><td style='text-align:right'>{float(omega[p.name]):.3g}</td>"
+            f"<td>{p.unit}</td></tr>"
+            for p in params.PARAMETERS
+            if p.name in omega
+        )
+        table += f"<details><summary>controller parameters ω</summary><table>{prow}</table></details>"
+    return table
+
+
+@dataclass
+class EpisodeView:
+    """What the panel shows for one episode.
+
+    episode_id: the logged episode being rated; metrics: its Metrics (or their dict); context: hand speed in
+    m/s;
+    frames: the replay, (H, W, 3) uint8 images (empty: no replay); fps: replay rate in Hz; previous_id: the
+    episode it is compared with (None for the first); omega: ω by name (paper's units) for the table;
+    progress: a line such as "episode 3 of 22", shown under the title.
+    """
+
+    episode_id: int
+    metrics: Metrics | Mapping
+    context: float | None = None
+    frames: Sequence[np.ndarray] = field(default_factory=list)
+    fps: float = 15.0
+    previous_id: int | None = None
+    omega: Mapping[str, float] | None = None
+    progress: str = ""
+
+    @classmethod
+    def from_episode(
+        cls,
+        episode_id: int,
+        episode: Episode,
+        frames: Sequence[np.ndarray] = (),
+        *,
+        fps: float = 15.0,
+        previous_id: int | None = None,
+        progress: str = "",
+    ) -> EpisodeView:
+        """The view of a simulated :class:`Episode` (its metrics, hand speed and parameters) with its
+        frames."""
+        return cls(
+            episode_id,
+            episode.metrics,
+            episode.speed,
+            list(frames),
+            fps,
+            previous_id,
+            dict(episode.params),
+            progress,
+        )
+
+
+#: The callback the panel calls after a logged answer: it gets the records and returns the next view, or None
+#: when there is nothing more to rate.
+OnAnswer = Callable[[list[Record]], "EpisodeView | None"]
+
+
+class RatingPanel:
+    """An ipywidgets panel that rates one episode at a time; ``panel.widget`` is the box to display.
+
+    log: where every answer goes (through :func:`rate`); on_answer(records) -> the next EpisodeView or None
+    (then the panel says it is finished); first: the view to show at once (or call :meth:`show` later).
+    """
+
+    def __init__(self, log: FeedbackLog, on_answer: OnAnswer | None = None, first: EpisodeView | None = None):
+        self.log = log
+        self.on_answer = on_answer
+        self.view: EpisodeView | None = None
+        self.finished = False
+
+        self.label = widgets.HTML(value="")
+        self.label.add_class("handover-episode-label")
+        self.replay = widgets.Image(format="gif", layout=widgets.Layout(max_width="480px"))
+        self.replay.add_class("handover-replay")
+        self.no_replay = widgets.HTML(value="<i>no replay (rendering is switched off)</i>")
+        self.metrics = widgets.HTML(value="")
+        self.rating_buttons = [
+            self._button(str(v), f"handover-rate-{v}", self._on_rating(v))
+            for v in range(RATING_MIN, RATING_MAX + 1)
+        ]
+        self.preference_buttons = {
+            key: self._button(text, f"handover-{key}", self._on_preference(key))
+            for key, text in PREFERENCES.items()
+        }
+        self.skip_button = self._button("skip", "handover-skip", self._on_skip)
+        self.compare_label = widgets.HTML(value="")
+        self.status = widgets.HTML(value="")
+        self.status.add_class("handover-status")
+        self.error = widgets.HTML(value="")
+        self.error.add_class("handover-error")
+
+        self.preference_row = widgets.HBox([self.compare_label, *self.preference_buttons.values()])
+        self.answer_box = widgets.VBox(
+            [
+                widgets.HBox([widgets.HTML("<b>rate it</b> (1 worst … 10 best):"), *self.rating_buttons]),
+                self.preference_row,
+                widgets.HBox([self.skip_button]),
+            ]
+        )
+        self.widget = widgets.VBox(
+            [
+                self.label,
+                widgets.HBox([widgets.VBox([self.replay, self.no_replay]), self.metrics]),
+                self.answer_box,
+                self.status,
+                self.error,
+            ]
+        )
+        self.widget.add_class("handover-panel")
+        if first is not None:
+            self.show(first)
+
+    @staticmethod
+    def _button(description: str, css_class: str, handler) -> widgets.Button:
+        button = widgets.Button(
+            description=description, layout=widgets.Layout(width="auto"), tooltip=description
+        )
+        button.add_class(css_class)
+        button.on_click(handler)
+        return button
+
+    # -- showing ---------------------------------------------------------------------------------------------
+    @property
+    def buttons(self) -> list[widgets.Button]:
+        """All answer buttons: ten ratings, three comparisons, skip."""
+        return [*self.rating_buttons, *self.preference_buttons.values(), self.skip_button]
+
+    def show(self, view: EpisodeView) -> None:
+        """Display ``view`` and enable the buttons that apply to it (no comparison for the first episode)."""
+        gif = frames_to_gif(view.frames, view.fps) if len(view.frames) else b""
+        self.view = view
+        self.finished = False
+        title = f"<b>episode {view.episode_id}</b>"
+        if view.progress:
+            title += f" &nbsp;·&nbsp; {html.escape(view.progress)}"
+        self.label.value = title
+        self.replay.value = gif
+        self.replay.layout.display = None if gif else "none"
+        self.no_replay.layout.display = "none" if gif else None
+        self.metrics.value = metrics_table_html(view.metrics, view.context, view.omega)
+        has_previous = view.previous_id is not None
+        self.compare_label.value = (
+            f"compared with the previous one (episode {view.previous_id}), this was:" if has_previous else ""
+        )
+        self.preference_row.layout.display = None if has_previous else "none"
+        for button in self.rating_buttons:
+            button.disabled = False
+        for button in self.preference_buttons.values():
+            button.disabled = not has_previous
+        self.skip_button.disabled = False
+
+    def finish(self, message: str = "all done: thank you for your answers") -> None:
+        """No more episodes: disable every button and say so."""
+        self.view = None
+        self.finished = True
+        for button in self.buttons:
+            button.disabled = True
+        self.answer_box.layout.display = "none"
+        self.label.value = f"<b>{html.escape(message)}</b>"
+
+    # -- answering -------------------------------------------------------------------------------------------
+    def submit(self, *, rating: int | None = None, preference: str | None = None, skip: bool = False) -> list:
+        """Answer about the episode on show: log it with :func:`rate`, then move on to the view the callback
+        returns. Errors are shown in the panel's error line and raised (the buttons swallow them after
+        showing).
+        """
+        if self.view is None:
+            message = "nothing to rate: " + (
+                "the session is finished" if self.finished else "no episode is shown"
+            )
+            self.error.value = _error_html(message)
+            raise ValueError(message)
+        view = self.view
+        try:
+            records = rate(
+                self.log,
+                view.episode_id,
+                rating=rating,
+                preference=preference,
+                previous_id=view.previous_id,
+                skip=skip,
+            )
+        except ValueError as exc:
+            self.error.value = _error_html(f"not recorded: {exc}")
+            raise
+        self.error.value = ""
+        said = describe(records)
+        self.status.value = f"recorded: {html.escape(said)}"
+        if self.on_answer is None:
+            return records
+        for button in self.buttons:  # a second click while the next episode is prepared would rate it blind
+            button.disabled = True
+        self.status.value = f"recorded: {html.escape(said)} &nbsp;–&nbsp; preparing the next episode …"
+        try:
+            following = self.on_answer(records)
+        except Exception as exc:
+            self.status.value = f"recorded: {html.escape(said)}"
+            self.error.value = _error_html(
+                "your answer is saved, but the next episode could not be prepared: "
+                f"{type(exc).__name__}: {exc}. "
+                "Run the cell again to resume from the log."
+            )
+            raise
+        self.status.value = f"recorded: {html.escape(said)}"
+        if following is None:
+            self.finish()
+        else:
+            self.show(following)
+        return records
+
+    def _click(self, **answer) -> None:
+        # A button has nobody to raise to: the error is already on show in the panel.
+        try:
+            self.submit(**answer)
+        except Exception:  # noqa: BLE001 - shown in the panel by submit()
+            pass
+
+    def _on_rating(self, value: int):
+        return lambda _button: self._click(rating=value)
+
+    def _on_preference(self, key: str):
+        return lambda _button: self._click(preference=key)
+
+    def _on_skip(self, _button) -> None:
+        self._click(skip=True)
+
+
+def _error_html(message: str) -> str:
+    return f"<span style='color:#b00020'>{html.escape(message)}</span>"

@@ -1,0 +1,422 @@
+"""The paper's learning loop with a person as the rater: simulate, show, wait for the answer, learn, resume.
+
+Chapter 9 ("Rate it yourself") runs it. A :class:`HumanLoopSession` drives a
+:class:`~handover_tutorial.learn.loop.LearningLoop` one episode at a time: it draws the next episode from the
+policy, runs it in the simulator, renders a replay, logs the episode and shows it in the rating panel of
+:mod:`handover_tutorial.feedback.widgets`. Nothing blocks: the session returns to the notebook and the next
+step happens inside the panel's button callbacks (or :meth:`HumanLoopSession.answer` in tests), so the kernel
+stays responsive. After the last answer of a batch of L episodes it fits the GP latent reward to every answer
+so far and updates the policy with C-REPS, then redraws the learning curve.
+
+Resuming: everything the session knows is in its feedback log. A new session on the same log replays the
+logged episodes and answers into a fresh loop with the same seed. The loop draws the same random numbers in
+the same order, so the policy updates come out exactly as before the restart, and an episode that was logged
+but not yet answered is simulated again (the same seed gives the same episode) and shown again.
+
+ipywidgets is imported only when a panel is built, so this module imports without Jupyter.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import weakref
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+
+from handover_tutorial import TEST_MODE, params
+from handover_tutorial.experiment import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD, gp_inputs
+from handover_tutorial.feedback.log import FeedbackLog, LoggedEpisode
+from handover_tutorial.feedback.records import Record
+from handover_tutorial.learn.loop import LearningLoop, LoopSettings, UpdateRecord
+from handover_tutorial.learn.policy import LinearGaussianPolicy
+
+#: Batches a person can rate in about ten minutes: 6 episodes before the first update, then 4 before each of
+#: the other 4 updates (22 episodes in all), with Q = 300 artificial samples per update.
+HUMAN_SETTINGS = LoopSettings(first_batch=6, batch=4, n_updates=5, n_artificial=300)
+#: The settings under test (``HANDOVER_TUTORIAL_TEST=1``): 2 + 2 episodes, 2 updates, small Q, and the GP's
+#: default hyperparameters (maximising the evidence of two answers only says "no signal" and costs time).
+TEST_SETTINGS = LoopSettings(
+    first_batch=2, batch=2, n_updates=2, n_artificial=50, gp_restarts=1, optimize_hyperparameters=False
+)
+#: The log a chapter writes when not told otherwise: a file in the working directory.
+DEFAULT_LOG = "feedback_log_mine.jsonl"
+
+#: runner(omega (7,) paper's units, speed m/s, seed) -> an Episode (``sim.episode.run_episode`` by default).
+Runner = Callable[[np.ndarray, float, int], Any]
+#: renderer(episode) -> frames, a list of (H, W, 3) uint8 images.
+Renderer = Callable[[Any], Sequence[np.ndarray]]
+
+
+# The live session of each log file in this process: a newer session on the same file retires the older one,
+# so that two panels (say, after the cell was run twice) never write answers for different episodes into one
+# log.
+_LIVE: dict[str, weakref.ref] = {}
+
+
+def default_settings() -> LoopSettings:
+    """:data:`HUMAN_SETTINGS`, or :data:`TEST_SETTINGS` under test mode."""
+    return TEST_SETTINGS if TEST_MODE else HUMAN_SETTINGS
+
+
+def episode_seed(seed: int, episode_id: int) -> int:
+    """The simulator seed of episode ``episode_id`` in a session seeded with ``seed`` (the same on resume)."""
+    return int(np.random.SeedSequence([int(seed), int(episode_id)]).generate_state(1)[0] >> 1)
+
+
+def total_episodes(settings: LoopSettings) -> int:
+    """L before the first update plus L before each later one."""
+    return settings.first_batch + settings.batch * (settings.n_updates - 1)
+
+
+def answered_episode(record: Record) -> int:
+    """The episode an answer was given for: the newer of the two in a comparison with the previous one."""
+    return max(record.episode_ids)
+
+
+def plot_live_curve(history: Sequence[UpdateRecord], ax, *, first_batch: int | None = None) -> None:
+    """Draw the learning curve so far on a matplotlib Axes: the GP's expected latent reward of each batch
+    (mean ± std over its L episodes, on the 1-10 scale) against E, the episodes rated before that update, with
+    the paper's figures (about 6.8 initially, about 8 after learning) for reference.
+
+    history: the loop's UpdateRecords; first_batch: L of the first batch, to say when the first point appears.
+    """
+    ax.clear()
+    ax.axhline(PAPER_INITIAL_REWARD, color="0.6", ls=":", lw=1)
+    ax.axhline(PAPER_FINAL_REWARD, color="0.6", ls="--", lw=1)
+    ax.text(
+        0.01,
+        PAPER_INITIAL_REWARD,
+        " paper: initial policy",
+        transform=ax.get_yaxis_transform(),
+        va="bottom",
+        fontsize=8,
+        color="0.4",
+    )
+    ax.text(
+        0.01,
+        PAPER_FINAL_REWARD,
+        " paper: after learning",
+        transform=ax.get_yaxis_transform(),
+        va="bottom",
+        fontsize=8,
+        color="0.4",
+    )
+    if history:
+        e = np.array([u.n_episodes for u in history], dtype=float)
+        mean = np.array([u.expected_reward for u in history])
+        std = np.array([u.expected_reward_std for u in history])
+        ax.fill_between(e, mean - std, mean + std, color="C0", alpha=0.2, lw=0)
+        ax.plot(e, mean, "o-", color="C0", label="your latent reward (GP), ± std of the batch")
+        ax.set_xlim(0, max(e.max() * 1.1, 1))
+        ax.legend(loc="lower right", fontsize=8)
+    else:
+        when = f" after your first {first_batch} answers" if first_batch else " after the first batch"
+        ax.text(0.5, 0.5, "the curve appears" + when, transform=ax.transAxes, ha="center", va="center")
+        ax.set_xlim(0, first_batch or 1)
+    ax.set_ylim(1, 10)
+    ax.set_xlabel("episodes rated before the update, E")
+    ax.set_ylabel("expected latent reward (1-10)")
+    ax.set_title("learning from your feedback")
+
+
+def live_curve_png(
+    history: Sequence[UpdateRecord], *, first_batch: int | None = None, dpi: int = 80
+) -> bytes:
+    """:func:`plot_live_curve` rendered to PNG bytes (no pyplot: works under any backend, also headless)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 3.2), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    plot_live_curve(history, fig.add_subplot(), first_batch=first_batch)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    return buffer.getvalue()
+
+
+def _default_runner(omega: np.ndarray, speed: float, seed: int):
+    from handover_tutorial.sim.episode import run_episode
+
+    return run_episode(omega, speed, seed=seed)
+
+
+class HumanLoopSession:
+    """C-REPS with a GP latent reward, taught by a person through the rating panel.
+
+    log_path: the feedback log (created, or resumed when it exists; its header stores seed and settings, and a
+        log written with other ones raises ValueError);
+    settings: batch sizes etc. (None: :func:`default_settings`);
+    seed: draws contexts, parameters and artificial samples, and seeds each episode's simulation;
+    runner(omega (7,), speed m/s, seed) -> Episode (None: the PyBullet simulator); render: make a replay of
+    each episode; renderer(episode) -> frames (None: PyBullet's TinyRenderer at ``frame_size`` (W, H) pixels
+    and ``fps`` Hz).
+
+    Show ``session.widget`` (or just ``session``) in a notebook; answer with its buttons, or with
+    :meth:`answer` without a browser.
+    """
+
+    def __init__(
+        self,
+        log_path: str | os.PathLike = DEFAULT_LOG,
+        *,
+        settings: LoopSettings | None = None,
+        seed: int = 0,
+        runner: Runner | None = None,
+        render: bool = True,
+        renderer: Renderer | None = None,
+        frame_size: tuple[int, int] | None = None,
+        fps: float | None = None,
+    ):
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seed = {seed!r} must be a non-negative integer")
+        self.settings = settings if settings is not None else default_settings()
+        if not isinstance(self.settings, LoopSettings):
+            raise ValueError(f"settings = {self.settings!r} must be a LoopSettings")
+        self.seed = int(seed)
+        self.runner = runner or _default_runner
+        self.render = bool(render)
+        self.frame_size = frame_size or ((160, 120) if TEST_MODE else (320, 240))
+        self.fps = float(fps or (8.0 if TEST_MODE else 15.0))
+        self.renderer = renderer
+        metadata = {"session": "human_loop", "seed": self.seed, "settings": asdict(self.settings)}
+        try:
+            self.log = FeedbackLog(log_path, metadata=metadata)
+        except ValueError as exc:
+            raise ValueError(
+                f"{exc}. Resume with the seed and settings stored in the log, or choose another "
+                "log_path to start afresh"
+            ) from None
+        key = str(self.log.path.resolve())
+        older = _LIVE.get(key, lambda: None)()
+        if older is not None:
+            older.retire()
+        _LIVE[key] = weakref.ref(self)
+        self.retired = False
+        self.loop = LearningLoop(
+            LinearGaussianPolicy.initial(), self.settings, self.seed, input_scaling=gp_inputs
+        )
+        self._answered: set[int] = set()
+        self._panel = None
+        self._curve = None
+        self._widget = None
+        self.current = None  # the EpisodeView on show (None when finished)
+        self.current_episode = None  # the simulated Episode on show
+        self.resumed = self._replay()
+        self.current = self._next_view()
+
+    # -- where we are ----------------------------------------------------------------------------------------
+    @property
+    def history(self) -> list[UpdateRecord]:
+        """The loop's policy updates so far (the points of the learning curve)."""
+        return self.loop.history
+
+    @property
+    def policy(self) -> LinearGaussianPolicy:
+        return self.loop.policy
+
+    @property
+    def done(self) -> bool:
+        return self.loop.done
+
+    @property
+    def total_episodes(self) -> int:
+        return total_episodes(self.settings)
+
+    def progress(self) -> str:
+        """A line such as "3 of 22 episodes · answer 3 of 6 before policy update 1 of 5 · hand speed 0.42
+        m/s"."""
+        if self.current is None:
+            return f"finished: {self.loop.update_index} policy updates from {self.loop.n_episodes} episodes"
+        h = self.loop.update_index
+        in_batch = self.current.episode_id - self.loop._batch_start + 1
+        return (
+            f"{self.current.episode_id + 1} of {self.total_episodes} episodes · answer {in_batch} of "
+            f"{self.settings.batch_size(h)} before policy update {h + 1} of {self.settings.n_updates} · hand "
+            f"speed {self.current.context:.2f} m/s"
+        )
+
+    def retire(self) -> None:
+        """Stop taking answers (a newer session on the same log took over); its panel says so."""
+        self.retired = True
+        if self._panel is not None:
+            self._panel.finish(
+                "this panel is retired: a newer session on the same log took over; answer there"
+            )
+
+    # -- resuming --------------------------------------------------------------------------------------------
+    def _replay(self) -> int:
+        """Feed the logged episodes and answers into the loop in the order they happened; returns how many
+        episodes were restored. Updates happen where they happened live: once a batch is complete and its last
+        episode answered, before the next episode is drawn."""
+        episodes = self.log.episodes
+        ids = [e.episode_id for e in episodes]
+        if ids != list(range(len(ids))):
+            raise ValueError(
+                f"{self.log.path} holds episodes {ids[:10]}...; a session log numbers its episodes "
+                "0, 1, 2, ... in order"
+            )
+        pending = list(self.log.feedback)
+        for k, logged in enumerate(episodes):
+            if self.loop.batch_complete:
+                before = [r for r in pending if answered_episode(r) < k]
+                pending = [r for r in pending if answered_episode(r) >= k]
+                self._take(before)
+                self.loop.update()
+                if self.loop.done:
+                    raise ValueError(
+                        f"{self.log.path} holds {len(episodes)} episodes, more than the "
+                        f"{self.total_episodes} these settings run"
+                    )
+            self.loop.restore_episode([logged.context], logged.omega_array)
+        self._take(pending)
+        self._update_if_due()
+        return len(episodes)
+
+    def _take(self, records: Sequence[Record]) -> None:
+        self.loop.add_feedback(records)
+        self._answered.update(answered_episode(r) for r in records)
+
+    def _update_if_due(self) -> UpdateRecord | None:
+        last = self.loop.n_episodes - 1
+        if self.loop.done or not self.loop.batch_complete or last not in self._answered:
+            return None
+        record = self.loop.update()
+        self._redraw_curve()
+        return record
+
+    # -- the next episode ------------------------------------------------------------------------------------
+    def _next_view(self):
+        """Run (or re-run, after a restart) the episode to show next; None when all updates are made."""
+        if self.loop.done:
+            return None
+        last = self.loop.n_episodes - 1
+        if last >= 0 and last not in self._answered:
+            logged = self.log.episode(last)
+            episode = self.runner(logged.omega_array, logged.context, episode_seed(self.seed, last))
+        else:
+            proposal = self.loop.propose()
+            speed = float(proposal.context[0])
+            seed = episode_seed(self.seed, proposal.episode_id)
+            episode = self.runner(np.array(proposal.omega), speed, seed)
+            logged = self.log.add_episode(
+                proposal.episode_id, speed, proposal.omega, episode.metrics, {"seed": seed}
+            )
+            self.loop.record_episode(proposal)
+        return self._view(logged, episode)
+
+    def _view(self, logged: LoggedEpisode, episode):
+        from handover_tutorial.feedback.widgets import EpisodeView
+
+        self.current_episode = episode
+        frames = self._frames(episode) if self.render else []
+        view = EpisodeView(
+            logged.episode_id,
+            episode.metrics,
+            logged.context,
+            list(frames),
+            self.fps,
+            logged.episode_id - 1 if logged.episode_id > 0 else None,
+            dict(logged.omega),
+        )
+        self.current = view
+        view.progress = self.progress()
+        return view
+
+    def _frames(self, episode) -> Sequence[np.ndarray]:
+        if self.renderer is not None:
+            return self.renderer(episode)
+        from handover_tutorial.sim.render import render_frames
+
+        width, height = self.frame_size
+        return render_frames(episode, width=width, height=height, fps=self.fps)
+
+    # -- answering -------------------------------------------------------------------------------------------
+    def _after_answer(self, records: list[Record]):
+        """The panel's callback: the answer is logged; learn if the batch is complete, then show the next."""
+        self._take(records)
+        self._update_if_due()
+        self.current = self._next_view()
+        return self.current
+
+    def answer(self, *, rating: int | None = None, preference: str | None = None, skip: bool = False) -> list:
+        """Answer about the episode on show, as the panel's buttons do: a rating 1-10, a preference "better",
+        "worse" or "same" (this episode against the previous one), or skip=True. Returns the logged records;
+        ValueError (nothing logged) for a bad answer or when the session is finished."""
+        if self.retired:
+            raise ValueError(f"this session is retired: a newer session on {self.log.path} took over")
+        if self._panel is not None:
+            return self._panel.submit(rating=rating, preference=preference, skip=skip)
+        if self.current is None:
+            raise ValueError("the session is finished: every policy update has been made")
+        from handover_tutorial.feedback.widgets import rate
+
+        records = rate(
+            self.log,
+            self.current.episode_id,
+            rating=rating,
+            preference=preference,
+            previous_id=self.current.previous_id,
+            skip=skip,
+        )
+        self._after_answer(records)
+        return records
+
+    # -- the widget ------------------------------------------------------------------------------------------
+    @property
+    def panel(self):
+        """The :class:`~handover_tutorial.feedback.widgets.RatingPanel` (built on first use)."""
+        if self._panel is None:
+            from handover_tutorial.feedback.widgets import RatingPanel
+
+            self._panel = RatingPanel(self.log, on_answer=self._after_answer)
+            if self.retired:
+                self.retire()
+            elif self.current is None:
+                self._panel.finish(self.progress())
+            else:
+                self._panel.show(self.current)
+        return self._panel
+
+    @property
+    def curve(self):
+        """An ipywidgets.Output holding the learning curve, redrawn after every policy update."""
+        if self._curve is None:
+            import ipywidgets
+
+            self._curve = ipywidgets.Output()
+            self._curve.add_class("handover-curve")
+            self._redraw_curve()
+        return self._curve
+
+    def _redraw_curve(self) -> None:
+        if self._curve is None:
+            return
+        from IPython.display import Image
+
+        # Replacing the outputs directly (not `with output:`) works from a button callback and outside a
+        # kernel.
+        self._curve.outputs = ()
+        self._curve.append_display_data(
+            Image(data=live_curve_png(self.history, first_batch=self.settings.first_batch))
+        )
+
+    @property
+    def widget(self):
+        """The whole session: the rating panel above the learning curve."""
+        if self._widget is None:
+            import ipywidgets
+
+            self._widget = ipywidgets.VBox([self.panel.widget, self.curve])
+        return self._widget
+
+    def _repr_mimebundle_(self, **kwargs):
+        return self.widget._repr_mimebundle_(**kwargs)
+
+    def policy_mean(self, speed: float) -> dict[str, float]:
+        """The current policy's mean ω by name (paper's units) at hand speed ``speed`` in m/s."""
+        speed = params.validate_speed(speed)
+        return params.as_dict(self.policy.mean(np.array([[speed]]))[0])

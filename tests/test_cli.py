@@ -1,0 +1,88 @@
+"""The command line as a user meets it: JSON on one line, clear errors without tracebacks, the main job."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from handover_tutorial.sim.record import OUTCOMES
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "handover_tutorial", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=600)
+
+
+def test_episode_json_is_one_object_on_one_line():
+    result = run_cli("episode", "--speed", "0.5", "--seed", "0", "--json")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert len(lines) == 1
+    data = json.loads(lines[0])
+    for key in ("handover_time", "peak_force", "peak_torque", "peak_force_rate", "time_to_peak_force"):
+        assert key in data
+    assert data["outcome"] in OUTCOMES
+    assert data["params"]["stiffness_y"] == 450.0 and data["speed"] == 0.5
+
+
+def test_param_override_reaches_the_simulation():
+    result = run_cli("episode", "--speed", "0.5", "--json", "--param", "stiffness_y=700", "--param", "d_max=650")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["params"]["stiffness_y"] == 700.0 and data["params"]["d_max"] == 650.0
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--speed", "1.5"], ["speed = 1.5", "[0.1, 1.0]"]),
+        (["--speed", "fast"], ["fast"]),
+        (["--param", "stiffness_x=-10"], ["stiffness_x = -10", "(0, 5000]"]),
+        (["--param", "d_min=500", "--param", "d_max=400"], ["d_min = 500", "d_max = 400"]),
+        (["--param", "stiffnes_y=400"], ["unknown parameter 'stiffnes_y'", "stiffness_y"]),
+        (["--param", "stiffness_y"], ["NAME=VALUE"]),
+    ],
+)
+def test_mistakes_give_one_clear_line_and_status_2(args, words):
+    result = run_cli("episode", *args)
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    for word in words:
+        assert word in result.stderr
+    assert result.stdout == ""
+
+
+@pytest.mark.parametrize("command", [[], ["episode"], ["learn"]])
+def test_help_on_every_subcommand(command):
+    result = run_cli(*command, "--help")
+    assert result.returncode == 0
+    assert "usage:" in result.stdout
+
+
+def test_gif_replay_is_written(tmp_path):
+    target = tmp_path / "replay.gif"
+    result = run_cli("episode", "--speed", "0.8", "--gif", str(target))
+    assert result.returncode == 0, result.stderr
+    assert target.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    unwritable = run_cli("episode", "--speed", "0.8", "--gif", str(tmp_path / "missing" / "x.gif"))
+    assert unwritable.returncode == 2 and "Traceback" not in unwritable.stderr
+
+
+def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
+    out = tmp_path / "run"
+    result = run_cli("learn", "--trials", "2", "--updates", "2", "--first-batch", "4", "--batch", "3",
+                     "--samples", "100", "--workers", "2", "--no-progress", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["settings"]["trials"] == 2 and len(summary["trials"]) == 2
+    assert [t["episodes"] for t in summary["trials"]] == [[4, 7], [4, 7]]
+    for name in ("learning_curve.png", "policy_parameters.png", "handover_forces.png",
+                 "feedback_seed0.jsonl", "feedback_seed1.jsonl"):
+        assert (out / name).stat().st_size > 0, name
+    assert "paper" in result.stdout and "stiffness_rot" in result.stdout
+
+
+def test_learn_refuses_bad_numbers():
+    result = run_cli("learn", "--trials", "0")
+    assert result.returncode == 2 and "at least 1" in result.stderr and "Traceback" not in result.stderr

@@ -1,0 +1,251 @@
+"""The human-in-the-loop session with a fast fake runner (toy episodes, no PyBullet), answered in code."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+from PIL import Image as PILImage
+from test_widgets import synthetic_episode, synthetic_frames
+
+from handover_tutorial import params
+from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.records import Rating
+from handover_tutorial.human_loop import HumanLoopSession, episode_seed, live_curve_png, plot_live_curve
+from handover_tutorial.learn.loop import LoopSettings
+
+SETTINGS = LoopSettings(first_batch=3, batch=2, n_updates=3, n_artificial=40, gp_restarts=1)
+
+
+class ToyRunner:
+    """Made-up episodes whose handover gets quicker as the stiffness along x drops; counts its calls."""
+
+    def __init__(self):
+        self.calls: list[tuple[np.ndarray, float, int]] = []
+
+    def __call__(self, omega, speed, seed):
+        self.calls.append((np.array(omega), speed, seed))
+        episode = synthetic_episode(speed, seed)
+        x = params.unit_box(omega)[params.NAMES.index("stiffness_x")]
+        episode.params = params.as_dict(omega)
+        episode.metrics = type(episode.metrics)(
+            **{**episode.metrics.__dict__, "handover_time": 0.4 + 1.2 * x}
+        )
+        return episode
+
+
+def toy_answer(session: HumanLoopSession, step: int) -> list:
+    """A person who prefers quick handovers: rates clear cases, compares the rest with the previous one."""
+    t = session.current_episode.metrics.handover_time
+    if session.current.previous_id is None or t < 0.6 or t > 1.4:
+        return session.answer(rating=int(np.clip(round(10 - 6 * (t - 0.4)), 1, 10)))
+    if step % 5 == 4:
+        return session.answer(skip=True)
+    previous = session.log.episode(session.current.previous_id).metrics["handover_time"]
+    return session.answer(preference="better" if t < previous else "worse")
+
+
+def make(tmp_path, name="log.jsonl", **kwargs):
+    kwargs.setdefault("settings", SETTINGS)
+    kwargs.setdefault("runner", ToyRunner())
+    kwargs.setdefault("render", False)
+    return HumanLoopSession(tmp_path / name, seed=kwargs.pop("seed", 4), **kwargs)
+
+
+def same_policy(a, b) -> bool:
+    return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("a", "A", "Sigma"))
+
+
+def test_a_batch_of_answers_makes_a_policy_update(tmp_path):
+    session = make(tmp_path)
+    start = session.policy.copy()
+    assert session.current.episode_id == 0 and session.current.previous_id is None
+    for step in range(SETTINGS.first_batch):
+        assert session.history == []
+        toy_answer(session, step)
+    assert len(session.history) == 1
+    update = session.history[0]
+    assert update.n_episodes == SETTINGS.first_batch
+    assert 1.0 <= update.expected_reward <= 10.0
+    assert not same_policy(session.policy, start)
+    # The next batch has started: episode 3 is on show and compares with episode 2.
+    assert session.current.episode_id == 3 and session.current.previous_id == 2
+    logged = FeedbackLog(session.log.path)
+    assert [e.episode_id for e in logged.episodes] == [0, 1, 2, 3]
+    assert len(logged.feedback) == 3
+
+
+def test_every_episode_is_logged_before_it_is_shown_with_its_seed(tmp_path):
+    runner = ToyRunner()
+    session = make(tmp_path, runner=runner)
+    logged = FeedbackLog(session.log.path).episodes
+    assert len(logged) == 1
+    omega, speed, seed = runner.calls[0]
+    assert logged[0].extra["seed"] == seed == episode_seed(4, 0)
+    np.testing.assert_array_equal(logged[0].omega_array, omega)
+    assert logged[0].context == speed
+    assert params.SPEED_MIN <= speed <= params.SPEED_MAX
+
+
+def test_restart_from_the_log_reproduces_the_same_policy(tmp_path):
+    reference = make(tmp_path, "reference.jsonl")
+    for step in range(5):
+        toy_answer(reference, step)
+    assert len(reference.history) == 2
+
+    first = make(tmp_path, "restarted.jsonl")
+    for step in range(4):
+        toy_answer(first, step)
+    resumed = make(tmp_path, "restarted.jsonl")  # the kernel restarted: a new session on the same file
+    assert resumed.resumed == 5
+    assert len(resumed.history) == 1
+    assert same_policy(resumed.policy, first.policy)
+    assert resumed.current.episode_id == first.current.episode_id == 4
+    toy_answer(resumed, 4)
+    assert len(resumed.history) == 2
+    assert same_policy(resumed.policy, reference.policy)
+    assert [u.expected_reward for u in resumed.history] == [u.expected_reward for u in reference.history]
+    assert resumed.current.omega == reference.current.omega
+
+
+def test_an_unanswered_episode_is_shown_again_after_restart(tmp_path):
+    runner = ToyRunner()
+    first = make(tmp_path, runner=runner)
+    first.answer(rating=6)
+    shown = first.current
+    again_runner = ToyRunner()
+    again = make(tmp_path, runner=again_runner)
+    assert again.current.episode_id == shown.episode_id == 1
+    assert again.current.omega == shown.omega and again.current.context == shown.context
+    assert again.current.previous_id == 0
+    # It was simulated again with its own seed; nothing new went into the log.
+    assert again_runner.calls[0][2] == runner.calls[1][2]
+    assert [e.episode_id for e in FeedbackLog(again.log.path).episodes] == [0, 1]
+    again.answer(preference="worse")
+    assert [e.episode_id for e in FeedbackLog(again.log.path).episodes] == [0, 1, 2]
+
+
+def test_an_answer_logged_just_before_a_crash_still_triggers_its_update(tmp_path):
+    reference = make(tmp_path, "reference.jsonl")
+    for step in range(3):
+        toy_answer(reference, step)
+
+    crashed = make(tmp_path, "crashed.jsonl")
+    for step in range(2):
+        toy_answer(crashed, step)
+    # The third answer reached the file, then the kernel died before the policy update.
+    ref_answer = FeedbackLog(reference.log.path).feedback[2]
+    crashed.log.append(ref_answer)
+    resumed = make(tmp_path, "crashed.jsonl")
+    assert len(resumed.history) == 1
+    assert same_policy(resumed.policy, reference.policy)
+    assert resumed.current.episode_id == 3
+
+
+def test_the_session_finishes_and_refuses_more_answers(tmp_path):
+    session = make(tmp_path)
+    for step in range(session.total_episodes):
+        toy_answer(session, step)
+    assert session.done and session.current is None
+    assert len(session.history) == SETTINGS.n_updates
+    with pytest.raises(ValueError, match="finished"):
+        session.answer(rating=5)
+    # Reopening a finished log shows nothing more and makes the same updates.
+    reopened = make(tmp_path)
+    assert reopened.done and reopened.current is None
+    assert same_policy(reopened.policy, session.policy)
+
+
+def test_bad_answers_raise_and_log_nothing(tmp_path):
+    session = make(tmp_path)
+    before = session.log.path.read_bytes()
+    for kwargs in ({"rating": 0}, {"rating": 7.5}, {"preference": "better"}, {}):
+        with pytest.raises(ValueError):
+            session.answer(**kwargs)
+    assert session.log.path.read_bytes() == before
+    assert session.current.episode_id == 0
+
+
+def test_a_log_from_other_settings_is_refused(tmp_path):
+    make(tmp_path).answer(rating=5)
+    with pytest.raises(ValueError, match="another log_path"):
+        make(tmp_path, settings=LoopSettings(first_batch=4, batch=2, n_updates=3, n_artificial=40))
+    with pytest.raises(ValueError, match="seed"):
+        make(tmp_path, seed=5)
+    with pytest.raises(ValueError, match="seed"):
+        make(tmp_path, name="other.jsonl", seed=-1)
+
+
+def test_the_panel_drives_the_session_and_the_curve_grows(tmp_path):
+    session = make(tmp_path, render=True, renderer=lambda episode: synthetic_frames(3))
+    panel = session.panel
+    assert PILImage.open(io.BytesIO(panel.replay.value)).n_frames == 3
+    assert "1 of 7 episodes" in panel.label.value
+    curve_before = session.curve.outputs[0]["data"]["image/png"]
+    by_name = {b.description: b for b in panel.buttons}
+    by_name["8"].click()
+    assert "episode 1" in panel.label.value
+    by_name["better"].click()
+    by_name["about the same"].click()
+    assert len(session.history) == 1
+    lines = [json.loads(line) for line in session.log.path.read_text().splitlines()]
+    kinds = [line["kind"] for line in lines if line["kind"] not in ("header", "episode")]
+    assert kinds == ["rating", "preference", "same"]
+    assert "rated" not in panel.status.value and "episode 2 about the same as episode 1" in panel.status.value
+    curve_after = session.curve.outputs[0]["data"]["image/png"]
+    assert len(session.curve.outputs) == 1 and curve_after != curve_before
+    # session.answer goes through the same panel, so panel and session never disagree.
+    session.answer(rating=3)
+    assert FeedbackLog(session.log.path).feedback[-1] == Rating(3, 3)
+    assert session.panel.view.episode_id == 4
+
+
+def test_live_curve_draws_one_point_per_update(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    session = make(tmp_path)
+    for step in range(5):
+        toy_answer(session, step)
+    ax = Figure().add_subplot()
+    plot_live_curve(session.history, ax)
+    xs, ys = ax.lines[-1].get_data()
+    assert list(xs) == [3, 5]
+    assert list(ys) == [u.expected_reward for u in session.history]
+    empty = Figure().add_subplot()
+    plot_live_curve([], empty, first_batch=3)
+    assert any("first 3 answers" in t.get_text() for t in empty.texts)
+    assert live_curve_png(session.history)[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_person_who_likes_quick_handovers_teaches_a_softer_x(seed, tmp_path):
+    # The toy episodes are quicker with a lower stiffness along x; the paper's learned policy also went
+    # softer.
+    settings = LoopSettings(
+        first_batch=6, batch=4, n_updates=5, n_artificial=300, optimize_hyperparameters=False
+    )
+    session = make(tmp_path, settings=settings, seed=seed)
+    for step in range(session.total_episodes):
+        toy_answer(session, step)
+    initial_x = params.parameter("stiffness_x").initial_mean
+    assert session.policy_mean(0.5)["stiffness_x"] < initial_x - 50
+    assert session.history[-1].expected_reward > session.history[0].expected_reward
+
+
+def test_running_the_cell_twice_retires_the_older_panel(tmp_path):
+    older = make(tmp_path)
+    older_panel = older.panel
+    newer = make(tmp_path)
+    assert all(b.disabled for b in older_panel.buttons)
+    assert "retired" in older_panel.label.value
+    before = newer.log.path.read_bytes()
+    with pytest.raises(ValueError, match="retired"):
+        older.answer(rating=5)
+    assert newer.log.path.read_bytes() == before
+    newer.answer(rating=5)
+    assert FeedbackLog(newer.log.path).feedback == (Rating(0, 5),)

@@ -1,0 +1,299 @@
+"""The rating panel and rate() without a browser: clicks are the buttons' own click handlers."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+from PIL import Image as PILImage
+
+from handover_tutorial import params
+from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.records import Preference, Rating, Same, Skip
+from handover_tutorial.feedback.widgets import (
+    EpisodeView,
+    RatingPanel,
+    frames_to_gif,
+    metrics_table_html,
+    rate,
+)
+from handover_tutorial.sim.record import Episode, Metrics
+
+
+def synthetic_episode(speed: float, seed: int, outcome: str = "success") -> Episode:
+    """A small made-up episode: a straight-line hand approach and a force bump, no simulator."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 2.0, 21)
+    force = np.outer(np.exp(-(((t - 1.0) / 0.2) ** 2)), [0.0, 30.0, 0.0])
+    metrics = Metrics(
+        handover_time=float(rng.uniform(0.4, 2.0)),
+        peak_force=float(rng.uniform(20, 75)),
+        peak_torque=float(rng.uniform(4, 8)),
+        peak_force_rate=float(rng.uniform(116, 412)),
+        time_to_peak_force=float(rng.uniform(0.16, 0.46)),
+        outcome=outcome,
+    )
+    n = len(t)
+    return Episode(
+        params=params.as_dict(params.INITIAL_MEAN),
+        speed=speed,
+        seed=seed,
+        metrics=metrics,
+        time=t,
+        robot_hand_pos=np.zeros((n, 3)),
+        robot_hand_orn=np.tile([0, 0, 0, 1.0], (n, 1)),
+        human_hand_pos=np.outer(1.0 - speed * t, [1.0, 0, 0]),
+        bottle_pos=np.zeros((n, 3)),
+        bottle_orn=np.tile([0, 0, 0, 1.0], (n, 1)),
+        wrist_force=force,
+        wrist_torque=0.1 * force,
+        finger_command=np.full(n, 150.0),
+        joint_positions=np.zeros((n, 7)),
+        finger_positions=np.zeros((n, 2)),
+    )
+
+
+def synthetic_frames(n: int = 4, h: int = 24, w: int = 32) -> list[np.ndarray]:
+    """Frames whose brightness changes, so the GIF really has n distinct frames."""
+    return [np.full((h, w, 3), 40 * i, dtype=np.uint8) for i in range(n)]
+
+
+def log_lines(path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+class Chain:
+    """A stand-in for a session: logs synthetic episodes and hands the panel the next one after each
+    answer."""
+
+    def __init__(self, log: FeedbackLog, n_episodes: int = 4):
+        self.log = log
+        self.n_episodes = n_episodes
+        self.answers: list[list] = []
+
+    def view(self, episode_id: int) -> EpisodeView:
+        episode = synthetic_episode(0.1 + 0.2 * episode_id, seed=episode_id)
+        self.log.add_episode(episode_id, episode.speed, episode.params, episode.metrics)
+        return EpisodeView.from_episode(
+            episode_id,
+            episode,
+            synthetic_frames(),
+            previous_id=episode_id - 1 if episode_id else None,
+            progress=f"episode {episode_id + 1} of {self.n_episodes}",
+        )
+
+    def __call__(self, records):
+        self.answers.append(records)
+        following = self.log.next_episode_id()
+        return self.view(following) if following < self.n_episodes else None
+
+
+@pytest.fixture
+def chain(tmp_path):
+    log = FeedbackLog(tmp_path / "feedback.jsonl")
+    chain = Chain(log)
+    panel = RatingPanel(log, on_answer=chain)
+    panel.show(chain.view(0))
+    return chain, panel
+
+
+def button(panel: RatingPanel, description: str):
+    matches = [b for b in panel.buttons if b.description == description]
+    assert len(matches) == 1, f"no unique button {description!r}"
+    return matches[0]
+
+
+def test_rating_click_reaches_the_file_at_once_and_moves_on(chain):
+    chain, panel = chain
+    assert "episode 0" in panel.label.value
+    button(panel, "7").click()
+    lines = log_lines(chain.log.path)
+    assert {"kind": "rating", "episode_id": 0, "value": 7} in lines
+    # A fresh reader of the file sees it too: nothing waits in a buffer.
+    assert FeedbackLog(chain.log.path).feedback == (Rating(0, 7),)
+    assert panel.view.episode_id == 1
+    assert "episode 1" in panel.label.value
+    assert "rated episode 0: 7/10" in panel.status.value
+    assert panel.error.value == ""
+
+
+def test_first_episode_cannot_be_compared(chain):
+    chain, panel = chain
+    assert all(b.disabled for b in panel.preference_buttons.values())
+    assert panel.preference_row.layout.display == "none"
+    assert not any(b.disabled for b in panel.rating_buttons)
+    before = chain.log.path.read_bytes()
+    button(panel, "better").click()  # a click that slips through a disabled button must not log anything
+    assert chain.log.path.read_bytes() == before
+    assert "previous" in panel.error.value
+    assert panel.view.episode_id == 0
+
+
+@pytest.mark.parametrize(
+    "description, expected",
+    [
+        ("better", Preference(better=1, worse=0)),
+        ("worse", Preference(better=0, worse=1)),
+        ("about the same", Same(first=0, second=1)),
+    ],
+)
+def test_comparison_buttons_on_the_second_episode(chain, description, expected):
+    chain, panel = chain
+    button(panel, "skip").click()
+    assert not any(b.disabled for b in panel.preference_buttons.values())
+    assert "episode 0" in panel.compare_label.value
+    button(panel, description).click()
+    assert FeedbackLog(chain.log.path).feedback == (Skip(0), expected)
+    assert panel.view.episode_id == 2
+
+
+def test_every_button_has_a_stable_identity(chain):
+    _, panel = chain
+    descriptions = [b.description for b in panel.buttons]
+    assert descriptions == [str(v) for v in range(1, 11)] + ["better", "worse", "about the same", "skip"]
+    classes = [c for b in panel.buttons for c in b._dom_classes]
+    for v in range(1, 11):
+        assert f"handover-rate-{v}" in classes
+    for name in ("handover-better", "handover-worse", "handover-same", "handover-skip"):
+        assert name in classes
+    assert "handover-panel" in panel.widget._dom_classes
+
+
+def test_replay_is_an_animated_gif_of_the_frames(chain):
+    _, panel = chain
+    gif = PILImage.open(io.BytesIO(panel.replay.value))
+    assert gif.format == "GIF"
+    assert gif.n_frames == 4
+    assert gif.size == (32, 24)
+    assert panel.replay.layout.display is None
+
+
+def test_metrics_table_has_units(chain):
+    _, panel = chain
+    table = panel.metrics.value
+    for text in ("handover time", "peak interaction force", "N/s", "m/s", "stiffness_y", "N/m"):
+        assert text in table
+
+
+def test_finishes_after_the_last_episode(chain):
+    chain, panel = chain
+    for v in ("3", "5", "8", "10"):
+        button(panel, v).click()
+    assert panel.finished
+    assert all(b.disabled for b in panel.buttons)
+    assert [r.value for r in FeedbackLog(chain.log.path).feedback] == [3, 5, 8, 10]
+    with pytest.raises(ValueError, match="finished"):
+        panel.submit(rating=5)
+
+
+def test_a_failing_next_episode_keeps_the_answer_and_shows_the_error(tmp_path):
+    log = FeedbackLog(tmp_path / "feedback.jsonl")
+    chain = Chain(log)
+
+    def broken(records):
+        raise RuntimeError("the simulator fell over")
+
+    panel = RatingPanel(log, on_answer=broken, first=chain.view(0))
+    button(panel, "4").click()  # must not raise out of the click handler
+    assert FeedbackLog(log.path).feedback == (Rating(0, 4),)
+    assert "the simulator fell over" in panel.error.value
+    assert "saved" in panel.error.value
+    assert all(b.disabled for b in panel.buttons)
+
+
+def test_panel_without_frames_says_there_is_no_replay(tmp_path):
+    log = FeedbackLog(tmp_path / "feedback.jsonl")
+    episode = synthetic_episode(0.5, 1, outcome="no_release")
+    log.add_episode(0, episode.speed, episode.params, episode.metrics)
+    panel = RatingPanel(log, first=EpisodeView.from_episode(0, episode))
+    assert panel.replay.layout.display == "none"
+    assert panel.no_replay.layout.display is None
+    assert "no release" in panel.metrics.value
+    button(panel, "2").click()  # no callback: it records and stays
+    assert FeedbackLog(log.path).feedback == (Rating(0, 2),)
+
+
+# -- rate() without a panel ----------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def two_logged(tmp_path):
+    log = FeedbackLog(tmp_path / "feedback.jsonl")
+    for i in range(2):
+        episode = synthetic_episode(0.3 + 0.4 * i, seed=i)
+        log.add_episode(i, episode.speed, episode.params, episode.metrics)
+    return log
+
+
+def test_rate_writes_what_it_returns(two_logged):
+    records = rate(two_logged, 1, rating=9, preference="better", previous_id=0)
+    assert records == [Rating(1, 9), Preference(1, 0)]
+    assert FeedbackLog(two_logged.path).feedback == tuple(records)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"rating": 0}, "1 to 10"),
+        ({"rating": 11}, "1 to 10"),
+        ({"rating": 7.5}, "7.5"),
+        ({"rating": float("nan")}, "nan"),
+        ({"rating": True}, "True"),
+        ({"preference": "much better", "previous_id": 0}, "much better"),
+        ({"preference": "better"}, "previous_id"),
+        ({"preference": "better", "previous_id": 1}, "itself"),
+        ({"preference": "worse", "previous_id": 5}, "5"),
+        ({}, "no answer"),
+        ({"skip": True, "rating": 5}, "skip"),
+        ({"skip": "yes"}, "skip"),
+        (
+            {"rating": 8, "preference": "sideways", "previous_id": 0},
+            "sideways",
+        ),  # the valid rating is not kept
+    ],
+)
+def test_rate_rejects_bad_answers_and_leaves_the_file_alone(two_logged, kwargs, message):
+    before = two_logged.path.read_bytes()
+    with pytest.raises(ValueError, match=message):
+        rate(two_logged, 1, **kwargs)
+    assert two_logged.path.read_bytes() == before
+
+
+def test_rate_rejects_an_unknown_episode(two_logged):
+    before = two_logged.path.read_bytes()
+    with pytest.raises(ValueError, match="7"):
+        rate(two_logged, 7, rating=5)
+    assert two_logged.path.read_bytes() == before
+
+
+def test_invalid_answer_in_the_panel_is_shown_not_logged(chain):
+    chain, panel = chain
+    before = chain.log.path.read_bytes()
+    with pytest.raises(ValueError):
+        panel.submit(rating=12)
+    assert chain.log.path.read_bytes() == before
+    assert "12" in panel.error.value and "not recorded" in panel.error.value
+    assert panel.view.episode_id == 0
+    button(panel, "6").click()  # the panel still works, and the error line clears
+    assert panel.error.value == ""
+    assert panel.view.episode_id == 1
+
+
+def test_gif_rejects_bad_frames():
+    with pytest.raises(ValueError, match="empty"):
+        frames_to_gif([])
+    with pytest.raises(ValueError, match="float64"):
+        frames_to_gif([np.zeros((4, 4, 3))])
+    with pytest.raises(ValueError, match="frame 1"):
+        frames_to_gif([np.zeros((4, 4, 3), np.uint8), np.zeros((5, 4, 3), np.uint8)])
+    with pytest.raises(ValueError, match="fps"):
+        frames_to_gif(synthetic_frames(), fps=0)
+
+
+def test_metrics_table_shows_missing_values_as_a_dash():
+    metrics = Metrics(float("nan"), 50.0, 5.0, 200.0, float("nan"), "drop")
+    table = metrics_table_html(metrics, 0.4)
+    assert table.count("–") == 2
+    assert "drop" in table and "0.40" in table
