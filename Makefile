@@ -34,18 +34,19 @@ lab: install
 
 # The student release of every chapter (solutions and hidden tests removed) in notebooks/release/.
 student: install
-	cd notebooks && PATH=$(abspath $(VENV))/bin:$$PATH nbgrader generate_assignment --all --force
-	cd notebooks && PATH=$(abspath $(VENV))/bin:$$PATH nbgrader release_assignment --all --force 2>/dev/null || true
+	cd notebooks && for nb in [0-9][0-9]_*/; do \
+	    PATH="$(abspath $(VENV))/bin:$$PATH" nbgrader generate_assignment "$${nb%/}" --force || exit 1; \
+	done
 
 # Every chapter executed with the real settings and rendered to HTML in build/book/.
 book: install
-	$(PY) -m handover_tutorial.book build/book
+	$(PY) -m handover_tutorial.book build/book --workers 2
 
 bench: install
-	$(PY) bench/episode.py
-	$(PY) bench/gp.py
-	$(PY) bench/creps.py
-	$(PY) bench/trial.py
+	OMP_NUM_THREADS=1 $(PY) bench/episode.py
+	OMP_NUM_THREADS=1 $(PY) bench/gp.py
+	OMP_NUM_THREADS=1 $(PY) bench/creps.py
+	OMP_NUM_THREADS=1 $(PY) bench/trial.py
 
 clean:
 	rm -rf build runs .pytest_cache

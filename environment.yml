@@ -17,6 +17,8 @@ dependencies:
   - ipywidgets>=8.1
   - jupyterlab>=4.1
   - nbgrader>=0.9.3
+  - nbclient>=0.10
+  - nbconvert>=7.16
   # development
   - pytest>=8
   - nbmake>=1.5

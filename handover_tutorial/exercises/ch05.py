@@ -1,0 +1,58 @@
+"""Checks for the exercise of chapter 5 (feedback): the preferences implied by absolute ratings.
+
+The student's function is compared with :func:`handover_tutorial.feedback.records.implied_preferences_from_ratings`
+on ratings drawn here, not on the notebook's.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+
+from handover_tutorial.exercises.common import call_student, check_rng, lookup, passed
+from handover_tutorial.feedback.records import Preference, Rating, implied_preferences_from_ratings
+
+
+def _as_pairs(result, what: str) -> Counter:
+    """The student's answer as a multiset of (better, worse) id pairs (Preference records or 2-tuples)."""
+    if result is None:
+        raise AssertionError(f"{what}: your function returned None (did you forget `return`?)")
+    pairs = Counter()
+    for item in result:
+        if isinstance(item, Preference):
+            pairs[(item.better, item.worse)] += 1
+        else:
+            try:
+                better, worse = item
+            except (TypeError, ValueError) as error:
+                raise AssertionError(f"{what}: expected (better, worse) pairs, got the item {item!r}") from error
+            pairs[(int(better), int(worse))] += 1
+    return pairs
+
+
+def check_implied_preferences(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
+    """Check ``implied_preferences(ratings, min_gap) -> list of (better_id, worse_id)``.
+
+    ratings: a list of :class:`Rating` (episode_id, value 1-10); min_gap: the smallest rating difference that
+    implies a preference (points). Order of the pairs does not matter; repeats do.
+    """
+    if not isinstance(n_cases, int) or n_cases < 1:
+        raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
+    student = lookup(student, "implied_preferences")
+    for case in range(n_cases):
+        rng = check_rng(seed, 500 + case)
+        n = int(rng.integers(3, 10))
+        ids = rng.choice(100, size=n, replace=case % 2 == 1)  # odd cases rate some episode twice
+        ratings = [Rating(int(i), int(v)) for i, v in zip(ids, rng.integers(1, 11, size=n), strict=True)]
+        min_gap = int(rng.integers(1, 4))
+        got = _as_pairs(call_student(student, list(ratings), min_gap, what="implied_preferences"),
+                        f"case {case + 1}")
+        expected = Counter((p.better, p.worse) for p in implied_preferences_from_ratings(ratings, min_gap=min_gap))
+        if got != expected:
+            missing = sorted((expected - got).elements())
+            extra = sorted((got - expected).elements())
+            raise AssertionError(
+                f"case {case + 1} (min_gap = {min_gap}, ratings {[(r.episode_id, r.value) for r in ratings]}): "
+                f"missing pairs {missing}, unexpected pairs {extra}"
+            )
+    passed(f"implied_preferences matches the package on {n_cases} random sets of ratings")

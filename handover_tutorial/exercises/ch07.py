@@ -1,0 +1,123 @@
+"""Checks for the exercises of chapter 7 (C-REPS): the dual with its gradient, and the weighted ML update.
+
+The student's functions are compared with :func:`handover_tutorial.learn.creps.creps_dual` and
+:func:`handover_tutorial.learn.creps.weighted_ml` on inputs drawn here, not on the notebook's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from handover_tutorial.exercises.common import (
+    assert_close,
+    assert_shape,
+    call_student,
+    check_rng,
+    lookup,
+    passed,
+    unpack,
+)
+from handover_tutorial.learn import creps
+
+
+def _dual_case(rng: np.random.Generator, eta_range=(0.2, 3.0), reward_scale=1.0):
+    q = int(rng.integers(15, 60))
+    s = rng.uniform(0.1, 1.0, size=(q, 1))
+    features = creps.linear_features(s)
+    rewards = reward_scale * rng.normal(size=q)
+    eta = float(rng.uniform(*eta_range))
+    theta = rng.normal(scale=0.5, size=features.shape[1])
+    epsilon = float(rng.choice([0.1, 0.75, 2.0]))
+    return eta, theta, rewards, features, epsilon
+
+
+def _compare_dual(student: Callable, eta, theta, rewards, features, epsilon, label: str) -> None:
+    params = np.concatenate([[eta], theta])
+    result = call_student(student, params, rewards, features, epsilon, what="creps_dual")
+    value, grad = unpack(result, 2, "creps_dual (value, grad)")
+    g, d_eta, d_theta = creps.creps_dual(eta, theta, rewards, features, epsilon)
+    assert_close(np.asarray(value, dtype=float).reshape(()), g, rtol=1e-6, atol=1e-8,
+                 what=f"{label}: the dual value g(η, θ)")
+    grad = assert_shape(grad, params.shape, f"{label}: the gradient [∂g/∂η, ∂g/∂θ]")
+    assert_close(grad[0], d_eta, rtol=1e-6, atol=1e-8, what=f"{label}: ∂g/∂η")
+    assert_close(grad[1:], d_theta, rtol=1e-6, atol=1e-8, what=f"{label}: ∂g/∂θ")
+
+
+def check_creps_dual(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
+    """Check ``creps_dual(params, rewards, features, epsilon) -> (value, grad)``.
+
+    params: (1 + k,) = [η, θ]; rewards: (Q,); features: (Q, k); epsilon: the KL bound in nats. value: g(η, θ);
+    grad: (1 + k,) = [∂g/∂η, ∂g/∂θ]. Compared with the package on ``n_cases`` seeded random problems.
+    """
+    if not isinstance(n_cases, int) or n_cases < 1:
+        raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
+    student = lookup(student, "creps_dual")
+    for case in range(n_cases):
+        eta, theta, rewards, features, epsilon = _dual_case(check_rng(seed, 700 + case))
+        _compare_dual(student, eta, theta, rewards, features, epsilon, f"case {case + 1}")
+    passed(f"creps_dual matches the package on {n_cases} random problems")
+
+
+def check_creps_dual_stable(student: Callable | None = None, seed: int | None = None) -> None:
+    """Check that ``creps_dual`` stays finite for a small η and large rewards (it needs the log-sum-exp shift)."""
+    student = lookup(student, "creps_dual")
+    eta, theta, rewards, features, epsilon = _dual_case(check_rng(seed, 710), eta_range=(1e-3, 2e-3),
+                                                        reward_scale=50.0)
+    params = np.concatenate([[eta], theta])
+    value, grad = unpack(call_student(student, params, rewards, features, epsilon, what="creps_dual"), 2,
+                         "creps_dual (value, grad)")
+    if not (np.all(np.isfinite(np.asarray(value, dtype=float))) and np.all(np.isfinite(np.asarray(grad, float)))):
+        raise AssertionError(
+            "creps_dual overflowed: with η = 0.001 and rewards of size 50, exp(R/η) is out of range. Subtract "
+            "the largest exponent before exponentiating (log Σ exp(z) = z_max + log Σ exp(z − z_max))."
+        )
+    _compare_dual(student, eta, theta, rewards, features, epsilon, "small η")
+    passed("creps_dual is stable for small η")
+
+
+def check_weighted_ml(student: Callable | None = None, seed: int | None = None) -> None:
+    """Check ``weighted_ml(contexts, omegas, weights, ridge) -> (a, A, Sigma)``.
+
+    contexts: (Q, d_s); omegas: (Q, d_ω); weights: (Q,) summing to one; ridge ≥ 0 on A only. a: (d_ω,),
+    A: (d_ω, d_s), Sigma: (d_ω, d_ω) the weighted residual covariance with the 1 / (1 − Σ p²) correction.
+    """
+    student = lookup(student, "weighted_ml")
+    cases = [(1, 3, 1e-6), (2, 2, 0.0), (1, 4, 0.05)]
+    for case, (d_s, d_w, ridge) in enumerate(cases):
+        rng = check_rng(seed, 720 + case)
+        q = int(rng.integers(30, 80))
+        contexts = rng.uniform(0.1, 1.0, size=(q, d_s))
+        A_true = rng.normal(size=(d_w, d_s))
+        omegas = rng.normal(size=d_w) + contexts @ A_true.T + 0.3 * rng.normal(size=(q, d_w))
+        weights = rng.dirichlet(np.full(q, 0.5))
+        result = call_student(student, contexts, omegas, weights, ridge, what="weighted_ml")
+        a, A, Sigma = unpack(result, 3, "weighted_ml (a, A, Sigma)")
+        a_ref, A_ref, Sigma_ref = creps.weighted_ml(contexts, omegas, weights, ridge)
+        label = f"case {case + 1} (d_s={d_s}, d_ω={d_w}, ridge={ridge})"
+        assert_close(a, a_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the offset a")
+        assert_close(A, A_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the gain A")
+        assert_close(Sigma, Sigma_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the covariance Σ")
+    passed(f"weighted_ml matches the package on {len(cases)} random problems")
+
+
+def check_weighted_ml_uniform(student: Callable | None = None, seed: int | None = None) -> None:
+    """With equal weights and no ridge, ``weighted_ml`` must be ordinary least squares and the sample covariance
+    of the residuals (divided by Q − 1): the fit a statistics course would give."""
+    student = lookup(student, "weighted_ml")
+    rng = check_rng(seed, 730)
+    q = 40
+    contexts = rng.uniform(0.1, 1.0, size=(q, 1))
+    omegas = np.hstack([2.0 + 3.0 * contexts, -1.0 + 0.5 * contexts]) + 0.1 * rng.normal(size=(q, 2))
+    weights = np.full(q, 1.0 / q)
+    a, A, Sigma = unpack(call_student(student, contexts, omegas, weights, 0.0, what="weighted_ml"), 3,
+                         "weighted_ml (a, A, Sigma)")
+    design = np.hstack([np.ones((q, 1)), contexts])
+    coef = np.linalg.lstsq(design, omegas, rcond=None)[0]
+    residuals = omegas - design @ coef
+    assert_close(a, coef[0], rtol=1e-6, atol=1e-8, what="equal weights: a (ordinary least squares)")
+    assert_close(A, coef[1:].T, rtol=1e-6, atol=1e-8, what="equal weights: A (ordinary least squares)")
+    assert_close(Sigma, residuals.T @ residuals / (q - 1), rtol=1e-6, atol=1e-8,
+                 what="equal weights: Σ (sample covariance of the residuals)")
+    passed("weighted_ml reduces to least squares for equal weights")

@@ -1,0 +1,219 @@
+"""The checks of chapters 5-7 accept correct answers (written here independently) and reject typical mistakes."""
+
+from itertools import combinations
+
+import numpy as np
+import pytest
+from scipy.special import log_ndtr
+from scipy.stats import norm
+
+from handover_tutorial.exercises import ch05, ch06, ch07
+
+# --- chapter 5 ------------------------------------------------------------------------------------------------
+
+
+def implied_preferences(ratings, min_gap):
+    pairs = []
+    for a, b in combinations(ratings, 2):
+        if a.episode_id != b.episode_id and abs(a.value - b.value) >= min_gap:
+            pairs.append((a.episode_id, b.episode_id) if a.value > b.value else (b.episode_id, a.episode_id))
+    return pairs
+
+
+def test_ch05_accepts_a_correct_answer():
+    ch05.check_implied_preferences(implied_preferences, n_cases=6)
+
+
+def test_ch05_rejects_an_off_by_one_gap():
+    def strict(ratings, min_gap):
+        return [p for p in implied_preferences(ratings, min_gap + 1)]
+
+    with pytest.raises(AssertionError, match="missing pairs"):
+        ch05.check_implied_preferences(strict, n_cases=8)
+
+
+def test_ch05_rejects_pairs_of_the_same_episode():
+    def careless(ratings, min_gap):
+        return [(a.episode_id, b.episode_id) if a.value > b.value else (b.episode_id, a.episode_id)
+                for a, b in combinations(ratings, 2) if abs(a.value - b.value) >= min_gap]
+
+    with pytest.raises(AssertionError, match="unexpected pairs"):
+        ch05.check_implied_preferences(careless, n_cases=8)
+
+
+# --- chapter 6 ------------------------------------------------------------------------------------------------
+
+
+def probit_grad_hess(f, preferences, sigma_p):
+    f = np.asarray(f, dtype=float)
+    b, w = preferences[:, 0], preferences[:, 1]
+    s = np.sqrt(2.0) * sigma_p
+    z = (f[b] - f[w]) / s
+    lam = np.exp(norm.logpdf(z) - log_ndtr(z))
+    c = lam * (lam + z) / s**2
+    grad = np.zeros_like(f)
+    np.add.at(grad, b, -lam / s)
+    np.add.at(grad, w, lam / s)
+    hess = np.zeros((f.size, f.size))
+    for i, j, ci in zip(b, w, c, strict=True):
+        hess[i, i] += ci
+        hess[j, j] += ci
+        hess[i, j] -= ci
+        hess[j, i] -= ci
+    return grad, hess
+
+
+def newton_step(K, f, preferences, ratings, sigma_p, sigma_r, mean):
+    grad, W = probit_grad_hess(f, preferences, sigma_p)
+    idx, values = ratings
+    np.add.at(grad, idx, -(values - f[idx]) / sigma_r**2)
+    np.add.at(W, (idx, idx), 1.0 / sigma_r**2)
+    # The textbook form with K⁻¹; fine for these well-conditioned test matrices.
+    H = W + np.linalg.inv(K)
+    return f - np.linalg.solve(H, grad + np.linalg.solve(K, f - mean))
+
+
+def test_ch06_accepts_correct_answers():
+    ch06.check_probit_grad_hess(probit_grad_hess, n_cases=5)
+    ch06.check_probit_far_violations(probit_grad_hess)
+    ch06.check_newton_step(newton_step)
+
+
+def test_ch06_names_a_sign_error():
+    def flipped(f, preferences, sigma_p):
+        grad, hess = probit_grad_hess(f, preferences, sigma_p)
+        return -grad, hess
+
+    with pytest.raises(AssertionError, match="wrong sign"):
+        ch06.check_probit_grad_hess(flipped)
+
+
+def test_ch06_rejects_a_missing_sqrt2():
+    def no_sqrt2(f, preferences, sigma_p):
+        return probit_grad_hess(f, preferences, sigma_p / np.sqrt(2.0))
+
+    with pytest.raises(AssertionError, match="gradient"):
+        ch06.check_probit_grad_hess(no_sqrt2)
+
+
+def test_ch06_catches_the_naive_ratio_in_the_tail():
+    def naive(f, preferences, sigma_p):
+        f = np.asarray(f, dtype=float)
+        b, w = preferences[:, 0], preferences[:, 1]
+        s = np.sqrt(2.0) * sigma_p
+        z = (f[b] - f[w]) / s
+        with np.errstate(all="ignore"):
+            lam = norm.pdf(z) / norm.cdf(z)
+        grad = np.zeros_like(f)
+        np.add.at(grad, b, -lam / s)
+        np.add.at(grad, w, lam / s)
+        return grad, probit_grad_hess(f, preferences, sigma_p)[1]
+
+    ch06.check_probit_grad_hess(naive)  # fine for moderate margins
+    with pytest.raises(AssertionError, match="NaN or inf"):
+        ch06.check_probit_far_violations(naive)
+
+
+def test_ch06_rejects_a_step_without_the_prior_mean():
+    def forgets_mean(K, f, preferences, ratings, sigma_p, sigma_r, mean):
+        return newton_step(K, f, preferences, ratings, sigma_p, sigma_r, 0.0)
+
+    with pytest.raises(AssertionError, match="Newton step"):
+        ch06.check_newton_step(forgets_mean)
+
+
+def test_ch06_rejects_a_damped_step():
+    def half_step(K, f, preferences, ratings, sigma_p, sigma_r, mean):
+        return 0.5 * (f + newton_step(K, f, preferences, ratings, sigma_p, sigma_r, mean))
+
+    with pytest.raises(AssertionError, match="Newton step"):
+        ch06.check_newton_step(half_step)
+
+
+# --- chapter 7 ------------------------------------------------------------------------------------------------
+
+
+def creps_dual(params, rewards, features, epsilon):
+    eta, theta = params[0], params[1:]
+    z = (rewards - features @ theta) / eta
+    m = z.max()
+    lme = m + np.log(np.mean(np.exp(z - m)))
+    p = np.exp(z - m) / np.exp(z - m).sum()
+    value = eta * epsilon + theta @ features.mean(axis=0) + eta * lme
+    d_eta = epsilon + lme - p @ z
+    return value, np.concatenate([[d_eta], features.mean(axis=0) - p @ features])
+
+
+def weighted_ml(contexts, omegas, weights, ridge):
+    X = np.hstack([np.ones((len(contexts), 1)), contexts])
+    penalty = ridge * np.eye(X.shape[1])
+    penalty[0, 0] = 0.0  # the offset is not shrunk
+    coef = np.linalg.solve(X.T @ (weights[:, None] * X) + penalty, X.T @ (weights[:, None] * omegas))
+    r = omegas - X @ coef
+    return coef[0], coef[1:].T, (weights[:, None] * r).T @ r / (1.0 - weights @ weights)
+
+
+def test_ch07_accepts_correct_answers():
+    ch07.check_creps_dual(creps_dual, n_cases=6)
+    ch07.check_creps_dual_stable(creps_dual)
+    ch07.check_weighted_ml(weighted_ml)
+    ch07.check_weighted_ml_uniform(weighted_ml)
+
+
+def test_ch07_catches_an_overflowing_dual():
+    def naive(params, rewards, features, epsilon):
+        eta, theta = params[0], params[1:]
+        with np.errstate(all="ignore"):
+            e = np.exp((rewards - features @ theta) / eta)
+            p = e / e.sum()
+            value = eta * epsilon + theta @ features.mean(axis=0) + eta * np.log(e.mean())
+            d_eta = epsilon + np.log(e.mean()) - p @ ((rewards - features @ theta) / eta)
+        return value, np.concatenate([[d_eta], features.mean(axis=0) - p @ features])
+
+    ch07.check_creps_dual(naive)  # fine for moderate η
+    with pytest.raises(AssertionError, match="overflowed"):
+        ch07.check_creps_dual_stable(naive)
+
+
+def test_ch07_rejects_a_gradient_without_the_baseline_term():
+    def no_phi_bar(params, rewards, features, epsilon):
+        value, grad = creps_dual(params, rewards, features, epsilon)
+        grad[1:] += -features.mean(axis=0)
+        return value, grad
+
+    with pytest.raises(AssertionError, match="∂g/∂θ"):
+        ch07.check_creps_dual(no_phi_bar)
+
+
+def test_ch07_rejects_a_biased_covariance():
+    def biased(contexts, omegas, weights, ridge):
+        a, A, Sigma = weighted_ml(contexts, omegas, weights, ridge)
+        return a, A, Sigma * (1.0 - weights @ weights)
+
+    with pytest.raises(AssertionError, match="covariance"):
+        ch07.check_weighted_ml(biased)
+
+
+def test_ch07_rejects_a_ridge_on_the_offset():
+    def shrinks_offset(contexts, omegas, weights, ridge):
+        X = np.hstack([np.ones((len(contexts), 1)), contexts])
+        coef = np.linalg.solve(X.T @ (weights[:, None] * X) + ridge * np.eye(X.shape[1]),
+                               X.T @ (weights[:, None] * omegas))
+        r = omegas - X @ coef
+        return coef[0], coef[1:].T, (weights[:, None] * r).T @ r / (1.0 - weights @ weights)
+
+    with pytest.raises(AssertionError, match="the offset a"):
+        ch07.check_weighted_ml(shrinks_offset)
+
+
+def test_checks_find_the_function_by_name_in_the_caller():
+    # The notebook calls ch07.check_creps_dual() without arguments: the function is found in its globals.
+    ch07.check_creps_dual()
+    ch07.check_weighted_ml()
+
+
+@pytest.mark.parametrize("check", [ch05.check_implied_preferences, ch06.check_probit_grad_hess,
+                                   ch06.check_newton_step, ch07.check_creps_dual])
+def test_checks_reject_a_bad_number_of_cases(check):
+    with pytest.raises(ValueError, match="n_cases"):
+        check(lambda *a: None, n_cases=0)

@@ -1,0 +1,151 @@
+"""Every chapter notebook executes headless with the short settings, and is committed clean.
+
+Each chapter runs once, in its own subprocess (``python -m handover_tutorial.book --test-mode``), in a temporary
+copy of its folder with one BLAS thread; two chapters run side by side on the two cores.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from handover_tutorial.book import chapter_notebooks, kernel_environment
+
+ROOT = Path(__file__).resolve().parent.parent
+CHAPTERS = chapter_notebooks(ROOT / "notebooks")
+IDS = [path.stem for path in CHAPTERS]
+WORKERS = 2
+#: Seconds one chapter may take in test mode before the run is called stuck (generous: the target is < 60 s).
+CHAPTER_TIMEOUT = 600
+
+
+def _load(path: Path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def _code_cells(notebook: dict) -> list[dict]:
+    return [cell for cell in notebook["cells"] if cell["cell_type"] == "code"]
+
+
+def _source(cell: dict) -> str:
+    source = cell["source"]
+    return source if isinstance(source, str) else "".join(source)
+
+
+def test_there_are_chapters():
+    names = {path.parent.name for path in CHAPTERS}
+    mine = {"05_feedback", "06_gp_latent_reward", "07_creps", "08_learning_the_handover"}
+    assert mine <= names, f"missing chapters: {sorted(mine - names)}"
+
+
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_committed_without_outputs(path):
+    dirty = [
+        index
+        for index, cell in enumerate(_code_cells(_load(path)))
+        if cell.get("outputs") or cell.get("execution_count") is not None
+    ]
+    assert not dirty, f"{path.name}: code cells {dirty} were committed with outputs or execution counts"
+
+
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_first_code_cell_checks_the_version(path):
+    first = _source(_code_cells(_load(path))[0])
+    assert "handover_tutorial.__version__" in first, f"{path.name}: the first code cell does not read the version"
+    assert "assert" in first, f"{path.name}: the first code cell does not check the version"
+    assert "print" in first, f"{path.name}: the first code cell does not print the version"
+
+
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_ends_with_what_the_paper_says(path):
+    markdown = [_source(cell) for cell in _load(path)["cells"] if cell["cell_type"] == "markdown"]
+    assert markdown, f"{path.name} has no text"
+    tail = "\n".join(markdown[-2:]).lower()
+    assert "what the paper says" in tail, f"{path.name}: no closing 'What the paper says / what we see' note"
+    assert "further reading" in tail, f"{path.name}: no pointers for further reading at the end"
+
+
+def _execute(path: Path, outdir: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "handover_tutorial.book", str(outdir), "--chapters", path.parent.name,
+         "--test-mode", "--no-html"],
+        cwd=ROOT,
+        env=kernel_environment(test_mode=True),
+        capture_output=True,
+        text=True,
+        timeout=CHAPTER_TIMEOUT,
+    )
+
+
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory):
+    """Every chapter executed once: name -> (completed process, executed notebook dict or None)."""
+    outdir = tmp_path_factory.mktemp("executed")
+    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        runs = dict(zip(IDS, pool.map(lambda p: _execute(p, outdir / p.stem), CHAPTERS), strict=True))
+    results = {}
+    for name, run in runs.items():
+        out = outdir / name / f"{name}.ipynb"
+        results[name] = (run, _load(out) if out.is_file() else None)
+    return results
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_executes_in_test_mode(path, executed):
+    run, notebook = executed[path.stem]
+    assert run.returncode == 0, f"{path.name} failed to execute:\n{run.stdout[-3000:]}\n{run.stderr[-6000:]}"
+    assert notebook is not None
+    errors = [
+        output
+        for cell in _code_cells(notebook)
+        for output in cell.get("outputs", [])
+        if output.get("output_type") == "error"
+    ]
+    assert not errors, f"{path.name}: cells raised {[e.get('ename') for e in errors]}"
+    # Every code cell ran (none skipped after an error), and the notebook said something.
+    assert all(cell.get("execution_count") for cell in _code_cells(notebook) if _source(cell).strip())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_no_warnings_on_stderr(path, executed):
+    _, notebook = executed[path.stem]
+    if notebook is None:
+        pytest.fail(f"{path.name} did not execute (see test_executes_in_test_mode)")
+    warned = [
+        index
+        for index, cell in enumerate(_code_cells(notebook))
+        for output in cell.get("outputs", [])
+        if output.get("output_type") == "stream" and output.get("name") == "stderr"
+        and "warning" in "".join(output.get("text", "")).lower()
+    ]
+    assert not warned, f"{path.name}: code cells {warned} printed warnings on stderr"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_figures_reach_the_page(path, executed):
+    """A chapter that draws shows its figures in the executed notebook (the book and the students see them)."""
+    _, notebook = executed[path.stem]
+    if notebook is None:
+        pytest.fail(f"{path.name} did not execute (see test_executes_in_test_mode)")
+    draws = any("plt." in _source(cell) or "plots." in _source(cell) for cell in _code_cells(notebook))
+    images = sum(
+        "image/png" in output.get("data", {})
+        for cell in _code_cells(notebook)
+        for output in cell.get("outputs", [])
+    )
+    assert images > 0 or not draws, f"{path.name} draws figures but none reached the executed notebook"
+
+
+def test_test_mode_reaches_the_kernel():
+    """The switch the notebooks read is set in the kernel's environment by the test runner, and only then."""
+    assert kernel_environment(test_mode=True)["HANDOVER_TUTORIAL_TEST"] == "1"
+    assert "HANDOVER_TUTORIAL_TEST" not in kernel_environment(test_mode=False)
+    assert kernel_environment(test_mode=True)["OMP_NUM_THREADS"] == "1"
