@@ -1,0 +1,76 @@
+"""One whole learning trial with the paper's settings (chapter 8): H = 10 updates, L = 40 then 10, Q = 500.
+
+Runs the real simulated handover with the simulated rater on one core and reports, from the same run, the wall
+time of the trial and how it splits between the simulator (episodes) and the learning (GP fits, C-REPS). The
+target for one whole trial is under 90 s on one core. Writes bench/results/trial.json.
+
+Run: ``.venv/bin/python bench/trial.py [--updates H] [--seed S]``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from handover_tutorial import experiment  # noqa: E402
+from handover_tutorial.learn.loop import LoopSettings  # noqa: E402
+
+TARGET_S = 90.0
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    simulated = {"time": 0.0, "episodes": 0}
+
+    def timed_simulate(episode_id, context, omega, seed):
+        t0 = time.perf_counter()
+        result = experiment.simulate(episode_id, context, omega, seed)
+        simulated["time"] += time.perf_counter() - t0
+        simulated["episodes"] += 1
+        return result
+
+    t0 = time.perf_counter()
+    result = experiment.one_trial(args.seed, settings=LoopSettings(n_updates=args.updates), runner=timed_simulate)
+    wall = time.perf_counter() - t0
+    learning = wall - simulated["time"]
+    figures = {
+        "updates": args.updates,
+        "episodes": simulated["episodes"],
+        "trial_wall_s": wall,
+        "simulation_s": simulated["time"],
+        "learning_and_rest_s": learning,
+        "simulation_share": simulated["time"] / wall,
+        "per_episode_s": simulated["time"] / simulated["episodes"],
+        "target_s": TARGET_S,
+        "wall_over_target": wall / TARGET_S,
+        "initial_reward": result.updates[0].expected_reward,
+        "final_reward": result.updates[-1].expected_reward,
+        "blas_threads": os.environ.get("OMP_NUM_THREADS"),
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+    }
+    print(f"one trial, H = {args.updates}: {simulated['episodes']} episodes, {wall:.1f} s wall "
+          f"(target < {TARGET_S:.0f} s, ratio {wall / TARGET_S:.2f})")
+    print(f"  simulation {simulated['time']:.1f} s ({figures['simulation_share']:.0%}), "
+          f"{figures['per_episode_s'] * 1000:.0f} ms per episode; learning and the rest {learning:.1f} s")
+    out = Path(__file__).resolve().parent / "results" / "trial.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(figures, indent=2))
+    print(f"wrote {out.relative_to(Path.cwd()) if out.is_relative_to(Path.cwd()) else out}")
+    return figures
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""Importing PyBullet without touching stdout, and finding the URDFs (chapter 1, "PyBullet and the iiwa").
+
+PyBullet's C core greets with "pybullet build time: ..." on import, and some builds print it with C ``printf``
+to file descriptor 1. The command line prints JSON on stdout, so every module of :mod:`handover_tutorial.sim`
+imports PyBullet through :func:`import_pybullet`, which points fd 1 at fd 2 for the duration of the import.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from contextlib import contextmanager
+from functools import cache
+from importlib import resources
+from pathlib import Path
+
+
+@contextmanager
+def stdout_to_stderr():
+    """Send everything written to file descriptor 1 (C printf included) to fd 2 while the block runs."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):  # no real fd 1 (some notebook front ends): nothing to protect
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@cache
+def import_pybullet():
+    """The ``pybullet`` module, imported with its banner kept off stdout."""
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    with stdout_to_stderr():
+        return importlib.import_module("pybullet")
+
+
+def pybullet_data_path() -> Path:
+    """The folder of ``pybullet_data`` (where the iiwa's ``kuka_iiwa/model.urdf`` lives)."""
+    import pybullet_data
+
+    return Path(pybullet_data.getDataPath())
+
+
+def urdf_path(name: str) -> Path:
+    """The path of one of the project's URDFs, e.g. ``urdf_path("bottle.urdf")``.
+
+    Looks in the installed package ``handover_tutorial.urdf`` first (a wheel carries ``urdf/`` there), then in
+    ``urdf/`` at the top of the source tree. Raises ValueError for a name that is in neither.
+    """
+    try:
+        candidate = resources.files("handover_tutorial.urdf").joinpath(name)
+        if candidate.is_file():
+            return Path(str(candidate))
+    except (ModuleNotFoundError, TypeError):
+        pass
+    repo = Path(__file__).resolve().parents[2] / "urdf" / name
+    if repo.is_file():
+        return repo
+    known = sorted(p.name for p in (Path(__file__).resolve().parents[2] / "urdf").glob("*.urdf"))
+    raise ValueError(f"no URDF named {name!r}; the project's URDFs are: {', '.join(known) or '(none found)'}")

@@ -1,0 +1,133 @@
+"""How close the simulated handovers come to the paper's real trials (chapter 4, "One handover").
+
+The authors measured 44 real handovers (50 Hz wrist sensor, timing from |F| > 5 N). :data:`REAL_RANGES` holds
+their ranges; :func:`fidelity_summary` runs episodes over a grid of contexts and seeds and reports, for each
+metric, the median and range beside the real range. :data:`FAILURES` are the settings that reproduce the
+failures the paper describes (Sec. 4.2), each with what it shows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+#: The paper's real ranges (SI units): metric -> (low, high, median or None).
+REAL_RANGES: dict[str, tuple[float, float, float | None]] = {
+    "handover_time": (0.40, 2.0, 0.56),  # s
+    "peak_force": (20.6, 74.1, 39.4),  # N
+    "peak_torque": (4.1, 7.6, None),  # Nm
+    "peak_force_rate": (116.0, 412.0, None),  # N/s
+    "time_to_peak_force": (0.16, 0.46, None),  # s
+}
+#: Settings that reproduce the paper's failures (and a blow-up of the physics): name -> params (ω overrides in
+#: the paper's units), speed (m/s), seeds, extra keyword arguments of ``run_episode``, and what to expect.
+FAILURES: dict[str, dict] = {
+    # "low translational stiffness and a stiff finger control, resulting in the robot not releasing the
+    # object": the arm follows the person's pull instead of resisting it, so the pull never opens the fingers.
+    "no_release": {
+        "params": {"stiffness_x": 50.0, "stiffness_y": 100.0, "stiffness_z": 50.0, "finger_slope": 7.0},
+        "speed": 0.3,
+        "seeds": (0, 1, 2),
+        "run": {},
+        "expect": "no_release in every episode",
+    },
+    # The same setting with a faster person: released, but late ("lasted for 1 to 2 seconds").
+    "late_release": {
+        "params": {"stiffness_x": 50.0, "stiffness_y": 100.0, "stiffness_z": 50.0, "finger_slope": 7.0},
+        "speed": 0.6,
+        "seeds": (0, 1),
+        "run": {},
+        "expect": "success with a handover time of 1-2 s",
+    },
+    # Slope 0 holds with the minimal grip. With a very compliant wrist the bottle turns away when the
+    # person's palm meets it, their fingers close beside it, and the minimal grip lets it slide out: dropped.
+    # The initial slope (2.5) keeps a firm grip until the person carries the load, and drops none of them.
+    "drop": {
+        "params": {"finger_slope": 0.0, "stiffness_rot": 0.5},
+        "speed": 0.2,
+        "seeds": (0, 1, 2, 3, 4, 5),
+        "run": {},
+        "expect": "drop in at least a third of the episodes; none with finger_slope 2.5",
+    },
+    # Not a failure of the paper but of the physics: a 20 ms control period with very stiff gains.
+    "unstable": {
+        "params": {
+            "stiffness_rot": 50.0,
+            "stiffness_x": 5000.0,
+            "stiffness_y": 5000.0,
+            "stiffness_z": 5000.0,
+        },
+        "speed": 0.5,
+        "seeds": (0, 1),
+        "run": {"time_step": 0.02},
+        "expect": "unstable, reported, not raised",
+    },
+}
+
+UNITS = {
+    "handover_time": "s",
+    "peak_force": "N",
+    "peak_torque": "Nm",
+    "peak_force_rate": "N/s",
+    "time_to_peak_force": "s",
+}
+
+
+def fidelity_summary(
+    params: Mapping[str, float] | np.ndarray | None = None,
+    speeds: Sequence[float] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+    seeds: Sequence[int] = (0, 1),
+    run=None,
+) -> dict:
+    """Run one episode per (speed in m/s, seed) and summarise the metrics of the successful ones.
+
+    params: ω in the paper's units (None: the initial mean). run: the episode runner (default
+    :func:`handover_tutorial.sim.episode.run_episode`). Returns a dict with ``episodes`` (one row per episode:
+    speed, seed, outcome and metrics), ``success_rate`` and ``metrics`` (per metric: median, min, max over the
+    successful episodes, and the real range).
+    """
+    if run is None:
+        from .episode import run_episode as run
+    rows = []
+    for speed in speeds:
+        for seed in seeds:
+            ep = run(params, speed=float(speed), seed=int(seed))
+            rows.append({"speed": float(speed), "seed": int(seed), **ep.metrics.to_dict()})
+    ok = [r for r in rows if r["outcome"] == "success"]
+    metrics = {}
+    for name, (low, high, median) in REAL_RANGES.items():
+        values = np.array([r[name] for r in ok if r[name] is not None], dtype=float)
+        metrics[name] = {
+            "unit": UNITS[name],
+            "median": float(np.median(values)) if values.size else None,
+            "min": float(values.min()) if values.size else None,
+            "max": float(values.max()) if values.size else None,
+            "real_low": low,
+            "real_high": high,
+            "real_median": median,
+        }
+    outcomes = {
+        o: sum(r["outcome"] == o for r in rows) for o in ("success", "drop", "no_release", "unstable")
+    }
+    return {"episodes": rows, "success_rate": len(ok) / len(rows), "outcomes": outcomes, "metrics": metrics}
+
+
+def markdown_table(summary: dict) -> str:
+    """The summary's metrics as a markdown table: simulated median and range beside the real range."""
+    lines = ["| metric | simulated median | simulated range | real range (paper) |", "|---|---|---|---|"]
+    for name, m in summary["metrics"].items():
+        real = f"{m['real_low']:g}–{m['real_high']:g} {m['unit']}"
+        if m["real_median"] is not None:
+            real += f" (median {m['real_median']:g})"
+        if m["median"] is None:
+            lines.append(f"| {name} | – | – | {real} |")
+            continue
+        lines.append(
+            f"| {name} | {m['median']:.3g} {m['unit']} | {m['min']:.3g}–{m['max']:.3g} {m['unit']} | {real} |"
+        )
+    n = len(summary["episodes"])
+    lines.append(
+        f"\n{n} episodes, success rate {summary['success_rate']:.0%}, outcomes {summary['outcomes']}."
+    )
+    return "\n".join(lines)

@@ -1,0 +1,141 @@
+"""One PyBullet physics server with the project's fixed settings (chapter 1, "PyBullet and the iiwa").
+
+Settings, and why:
+
+- physics at 600 Hz: ``TIME_STEP`` = 1/200 s is one control period, split into ``SUBSTEPS`` = 3 physics steps
+  of 1/600 s. The iiwa's own impedance loop runs at 1 kHz; at 600 Hz the friction grasp of the 1.5 kg bottle
+  holds still for seconds (tests/test_world.py: no slip within 0.5 mm in a 5 s hold), and 240-500 Hz held
+  too. The control law runs once per period and its torques are held over the three substeps: every loop it
+  closes (arm impedance below 3 Hz, finger drive 9 Hz, the person's arm 3 Hz) stays far inside the stability
+  limit of a 5 ms hold (ω·dt < 0.3; a 20 ms period does blow up, see tests/test_episode.py). The Python
+  control law costs about as much as two physics steps, so with three per period the physics is more than
+  half of the wall time and an episode still runs over 10 times faster than real time (bench/episode.py).
+- 50 solver iterations (``SOLVER_ITERATIONS``): with fewer, the grasp's slip force was no cheaper to compute
+  and drifted; with more nothing changed.
+- deterministic: one client per World, fixed settings, no real-time simulation, no randomness inside the
+  physics; two worlds built the same way and stepped the same way give bit-identical states.
+
+``World`` is a context manager: the client is always disconnected, also after an exception.
+"""
+
+from __future__ import annotations
+
+import time
+
+from .bullet import import_pybullet, pybullet_data_path, stdout_to_stderr, urdf_path
+
+p = import_pybullet()
+
+TIME_STEP = 1.0 / 200.0  # s, one control period
+SUBSTEPS = 3  # physics steps per control period (600 Hz physics)
+SOLVER_ITERATIONS = 50
+GRAVITY = 9.81  # m/s², along -z of the world
+
+
+class World:
+    """A PyBullet client (``p.DIRECT``, or ``p.GUI`` with ``gui=True``) with gravity and the fixed settings.
+
+    ``world.client`` is the physics client id to pass to every PyBullet call; ``world.t`` the simulated time
+    in s, advanced by :meth:`step` by one control period ``time_step`` (s) of ``substeps`` physics steps.
+    """
+
+    def __init__(
+        self,
+        gui: bool = False,
+        time_step: float = TIME_STEP,
+        substeps: int = SUBSTEPS,
+        solver_iterations: int = SOLVER_ITERATIONS,
+    ):
+        if not 1e-4 <= time_step <= 0.02:
+            raise ValueError(f"time_step = {time_step} s is outside the allowed range [1e-4, 0.02] s")
+        if int(substeps) != substeps or not 1 <= substeps <= 20:
+            raise ValueError(f"substeps = {substeps} is outside the allowed range 1..20 (an integer)")
+        if not 1 <= int(solver_iterations) <= 1000:
+            raise ValueError(
+                f"solver_iterations = {solver_iterations} is outside the allowed range [1, 1000]"
+            )
+        self.gui = bool(gui)
+        self.time_step = float(time_step)
+        self.substeps = int(substeps)
+        self.solver_iterations = int(solver_iterations)
+        self.client = -1
+        self.t = 0.0
+        self.n_steps = 0
+        self._wall_start: float | None = None
+
+    def __enter__(self) -> World:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Connect and apply the settings; a second call is an error."""
+        if self.client >= 0:
+            raise RuntimeError("this World is already open")
+        with stdout_to_stderr():
+            self.client = p.connect(p.GUI if self.gui else p.DIRECT)
+        if self.client < 0:
+            raise RuntimeError("could not connect to a PyBullet physics server")
+        c = self.client
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0, 0, -GRAVITY, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=self.time_step,
+            numSolverIterations=self.solver_iterations,
+            numSubSteps=self.substeps,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        p.setRealTimeSimulation(0, physicsClientId=c)
+        p.setAdditionalSearchPath(str(pybullet_data_path()), physicsClientId=c)
+        if self.gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
+
+    def close(self) -> None:
+        """Disconnect (idempotent)."""
+        if self.client >= 0:
+            try:
+                p.disconnect(physicsClientId=self.client)
+            finally:
+                self.client = -1
+
+    @property
+    def is_open(self) -> bool:
+        return self.client >= 0 and p.isConnected(physicsClientId=self.client)
+
+    def load_urdf(
+        self, name: str, pos=(0.0, 0.0, 0.0), orn=(0.0, 0.0, 0.0, 1.0), fixed: bool = False, flags: int = 0
+    ) -> int:
+        """Load one of the project's URDFs (see :func:`urdf_path`) and return its body id."""
+        with stdout_to_stderr():
+            return p.loadURDF(
+                str(urdf_path(name)),
+                basePosition=pos,
+                baseOrientation=orn,
+                useFixedBase=fixed,
+                flags=flags,
+                physicsClientId=self.client,
+            )
+
+    @property
+    def physics_rate(self) -> float:
+        """Physics steps per second (Hz)."""
+        return self.substeps / self.time_step
+
+    def step(self) -> None:
+        """Advance the physics by one control period (``substeps`` physics steps).
+
+        With the GUI, waits so that the simulation runs no faster than real time (an episode is over in a
+        fraction of a second otherwise); without it, runs as fast as it can.
+        """
+        p.stepSimulation(physicsClientId=self.client)
+        self.n_steps += 1
+        self.t = self.n_steps * self.time_step
+        if self.gui:
+            if self._wall_start is None:
+                self._wall_start = time.perf_counter() - self.t
+            ahead = self.t - (time.perf_counter() - self._wall_start)
+            if ahead > 0:
+                time.sleep(ahead)

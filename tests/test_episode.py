@@ -1,0 +1,111 @@
+"""One simulated handover: every field of the record, the validation of inputs, and reported blow-ups."""
+
+import numpy as np
+import pytest
+
+from handover_tutorial import params
+from handover_tutorial.sim import run_episode
+from handover_tutorial.sim.fidelity import FAILURES
+from handover_tutorial.sim.record import OUTCOMES, Episode
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    return [run_episode(speed=s, seed=3) for s in (0.1, 0.55, 1.0)]
+
+
+def test_episodes_across_contexts_fill_every_field_consistently(episodes):
+    for ep in episodes:
+        assert isinstance(ep, Episode)
+        n = ep.time.shape[0]
+        assert n > 100 and np.all(np.diff(ep.time) > 0)
+        for name, width in (
+            ("robot_hand_pos", 3),
+            ("robot_hand_orn", 4),
+            ("human_hand_pos", 3),
+            ("bottle_pos", 3),
+            ("bottle_orn", 4),
+            ("wrist_force", 3),
+            ("wrist_torque", 3),
+            ("joint_positions", 7),
+            ("finger_positions", 1),
+        ):
+            value = getattr(ep, name)
+            assert value.shape == (n, width), name
+            assert np.all(np.isfinite(value)), name
+        assert ep.finger_command.shape == (n,)
+        assert np.all((ep.finger_command >= 0) & (ep.finger_command <= 255))
+        np.testing.assert_allclose(np.linalg.norm(ep.robot_hand_orn, axis=1), 1.0, atol=1e-6)
+        assert ep.params == params.as_dict(params.INITIAL_MEAN)
+        assert ep.outcome in OUTCOMES
+        assert ep.metrics.peak_force > 0
+        # The static hold is subtracted: nothing touches the bottle at the start, so the force starts near 0.
+        assert np.linalg.norm(ep.wrist_force[0]) < 1.0
+
+
+def test_the_person_walks_in_along_the_hand_frames_x_at_the_context_speed(episodes):
+    for ep in episodes:
+        contact = ep.extra["contact_time"]
+        assert contact is not None and contact > 0.1
+        before = ep.time < contact - 0.05
+        late = before & (ep.time > ep.extra["person"]["start_delay"] + 0.1)
+        vel = np.gradient(ep.human_hand_pos[late], ep.time[late], axis=0)
+        # Walking along world +y, which is the hand frame's -x (the person comes from +x of the hand frame).
+        np.testing.assert_allclose(np.median(vel[:, 1]), ep.speed, rtol=0.1)
+        assert ep.human_hand_pos[0, 1] < ep.bottle_pos[0, 1] - params.to_si(params.INITIAL_MEAN)["d_max"]
+
+
+def test_a_successful_episode_ends_with_the_person_holding_the_bottle_away_from_the_robot(episodes):
+    ep = next(e for e in episodes if e.outcome == "success")
+    release = ep.extra["release_time"]
+    assert release is not None and ep.time[-1] >= release
+    # After the release the bottle moves with the person's hand, not with the robot's.
+    gap_person = np.linalg.norm(ep.bottle_pos[-1] - ep.human_hand_pos[-1])
+    gap_robot = np.linalg.norm(ep.bottle_pos[-1] - ep.robot_hand_pos[-1])
+    assert gap_person < 0.15 < gap_robot
+    # Timed from the first |F| > 5 N, which comes after the person's first touch (give or take a sample).
+    assert 0.0 < ep.metrics.handover_time < release - ep.extra["contact_time"] + 0.05
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "value"),
+    [
+        ({"speed": 1.5}, "1.5"),
+        ({"params": {"stiffness_x": -10.0}}, "-10"),
+        ({"params": {"d_min": 400.0, "d_max": 300.0}}, "400"),
+        ({"params": {"stiffness_q": 1.0}}, "stiffness_q"),
+        ({"params": np.ones(5)}, "5"),
+        ({"record_every": 0}, "record_every = 0"),
+    ],
+)
+def test_bad_inputs_raise_value_error_naming_the_value(kwargs, value):
+    with pytest.raises(ValueError, match=value):
+        run_episode(**kwargs)
+
+
+def test_a_blow_up_is_reported_as_unstable_and_does_not_raise():
+    # Very stiff gains with a 20 ms control period (physics at 150 Hz) are far too coarse for the arm.
+    case = FAILURES["unstable"]
+    for seed in case["seeds"]:
+        ep = run_episode(case["params"], speed=case["speed"], seed=seed, **case["run"])
+        assert ep.outcome == "unstable"
+        assert ep.extra["unstable_reason"]
+        assert ep.time.shape[0] == ep.wrist_force.shape[0]
+        assert ep.metrics.outcome == "unstable"
+
+
+def test_replay_frames_show_the_recorded_motion_and_save_as_a_gif(episodes, tmp_path):
+    from PIL import Image
+
+    from handover_tutorial.sim.render import render_frames, save_gif
+
+    ep = episodes[-1]
+    frames = render_frames(ep, width=64, height=48, fps=4)
+    assert len(frames) == int(np.floor(ep.duration * 4 + 1e-9)) + 1
+    assert all(f.shape == (48, 64, 3) and f.dtype == np.uint8 for f in frames)
+    assert not np.array_equal(frames[0], frames[-1])  # the person and the bottle have moved
+    path = save_gif(frames, tmp_path / "episode.gif", fps=4)
+    with Image.open(path) as gif:
+        assert gif.n_frames == len(frames)
+    with pytest.raises(ValueError, match="width = 8"):
+        render_frames(ep, width=8, height=48)

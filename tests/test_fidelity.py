@@ -1,0 +1,56 @@
+"""The simulated handovers against the paper's real trials, and the paper's failure modes."""
+
+import numpy as np
+import pytest
+
+from handover_tutorial.sim import run_episode
+from handover_tutorial.sim.fidelity import FAILURES, REAL_RANGES, fidelity_summary
+
+
+@pytest.fixture(scope="module")
+def summary():
+    return fidelity_summary(speeds=(0.1, 0.4, 0.7, 1.0), seeds=(0, 1))
+
+
+def test_most_initial_policy_handovers_succeed_across_contexts(summary):
+    assert summary["success_rate"] >= 0.8, summary["outcomes"]
+
+
+@pytest.mark.parametrize("metric", sorted(REAL_RANGES))
+def test_median_metrics_lie_in_the_real_ranges(summary, metric):
+    m = summary["metrics"][metric]
+    assert m["real_low"] <= m["median"] <= m["real_high"], m
+
+
+def test_faster_people_make_faster_handovers(summary):
+    rows = [r for r in summary["episodes"] if r["outcome"] == "success"]
+    slow = np.median([r["handover_time"] for r in rows if r["speed"] <= 0.4])
+    fast = np.median([r["handover_time"] for r in rows if r["speed"] >= 0.7])
+    assert fast < slow
+
+
+def _outcomes(name, **overrides):
+    case = FAILURES[name]
+    params = {**case["params"], **overrides}
+    return [run_episode(params, speed=case["speed"], seed=seed, **case["run"]) for seed in case["seeds"]]
+
+
+def test_soft_arm_with_stiff_fingers_does_not_release_a_slow_person():
+    assert [ep.outcome for ep in _outcomes("no_release")] == ["no_release"] * len(
+        FAILURES["no_release"]["seeds"]
+    )
+
+
+def test_soft_arm_with_stiff_fingers_releases_a_faster_person_late():
+    case = FAILURES["late_release"]
+    for ep in _outcomes("late_release"):
+        normal = run_episode(speed=case["speed"], seed=ep.seed)
+        assert ep.outcome == "success"
+        assert 1.0 <= ep.metrics.handover_time <= 2.0
+        assert ep.metrics.handover_time > normal.metrics.handover_time + 0.3
+
+
+def test_slope_zero_with_a_compliant_wrist_drops_bottles_the_initial_slope_hands_over():
+    drops = sum(ep.outcome == "drop" for ep in _outcomes("drop"))
+    assert drops >= len(FAILURES["drop"]["seeds"]) / 3
+    assert all(ep.outcome != "drop" for ep in _outcomes("drop", finger_slope=2.5))

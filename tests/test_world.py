@@ -1,0 +1,204 @@
+"""The PyBullet world, the robot under torque control, the wrist sensor and the friction grasp."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from handover_tutorial.sim import hand
+from handover_tutorial.sim.bullet import import_pybullet, urdf_path
+from handover_tutorial.sim.grip import FingerLaw
+from handover_tutorial.sim.impedance import IIWA14_TORQUE_LIMITS
+from handover_tutorial.sim.robot import HAND_AXES_WORLD, HOME_POS, N_ARM, Robot, home_posture
+from handover_tutorial.sim.scene import (
+    BOTTLE_WEIGHT,
+    ArmControl,
+    Scene,
+    WristSensor,
+    slip_in_static_hold,
+    static_hold,
+)
+from handover_tutorial.sim.world import World
+
+p = import_pybullet()
+PAPER_STIFFNESS = ((275.0, 450.0, 275.0), 2.75)
+
+
+def test_world_connects_and_always_disconnects():
+    with World() as world:
+        client = world.client
+        assert world.is_open
+        assert world.physics_rate == pytest.approx(600.0)
+    assert not p.isConnected(physicsClientId=client)
+    with pytest.raises(RuntimeError, match="boom"), World() as world:
+        client = world.client
+        raise RuntimeError("boom")
+    assert not p.isConnected(physicsClientId=client)
+
+
+def test_world_rejects_bad_settings():
+    with pytest.raises(ValueError, match="0.5"):
+        World(time_step=0.5)
+    with pytest.raises(ValueError, match="substeps = 0"):
+        World(substeps=0)
+
+
+def test_urdfs_are_found_and_unknown_names_are_refused():
+    for name in ("robotiq_hand.urdf", "bottle.urdf", "human_hand.urdf", "table.urdf"):
+        assert urdf_path(name).is_file()
+    with pytest.raises(ValueError, match="nothing.urdf.*bottle.urdf"):
+        urdf_path("nothing.urdf")
+
+
+def test_importing_the_simulator_keeps_stdout_clean():
+    out = subprocess.run(
+        [sys.executable, "-c", "import handover_tutorial.sim.episode"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert out.stdout == ""
+
+
+def test_home_pose_puts_the_hand_frame_as_in_the_paper():
+    with World() as world:
+        robot = Robot(world, visuals=False)
+        robot.reset(np.array(home_posture()), [0.0])
+        pos, _, rot, _ = robot.kinematics()
+    np.testing.assert_allclose(pos, HOME_POS, atol=1e-3)
+    np.testing.assert_allclose(rot, HAND_AXES_WORLD, atol=1e-3)
+    assert rot[:, 1] @ np.array([0.0, 0.0, 1.0]) > 0.999  # y carries the weight: it points up
+
+
+def test_jacobian_matches_pybullets_own_link_velocities():
+    with World() as world:
+        robot = Robot(world, visuals=False)
+        q = np.array(home_posture()) + np.array([0.1, -0.2, 0.15, 0.2, -0.1, 0.3, 0.2])
+        dq = np.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.2, 0.6])
+        for j, qj, dqj in zip(robot.arm_joints, q, dq, strict=True):
+            p.resetJointState(robot.body, j, qj, dqj, physicsClientId=world.client)
+        pos, _, _, jac = robot.kinematics()
+        state = p.getLinkState(
+            robot.body,
+            robot.palm,
+            computeLinkVelocity=1,
+            computeForwardKinematics=1,
+            physicsClientId=world.client,
+        )
+    lin_com, ang = np.array(state[6]), np.array(state[7])
+    lin_tcp = lin_com + np.cross(ang, pos - np.array(state[0]))
+    np.testing.assert_allclose(jac @ dq, np.concatenate([lin_tcp, ang]), atol=1e-6)
+
+
+def test_gravity_compensated_torque_control_holds_the_home_pose():
+    with World() as world:
+        scene = Scene(world, visuals=False)
+        p.resetBasePositionAndOrientation(
+            scene.bottle, (3.0, 3.0, 0.1), (0, 0, 0, 1), physicsClientId=world.client
+        )
+        control = ArmControl(scene, *PAPER_STIFFNESS, 200.0, 0.0)
+        control.payload = 0.0
+        static_hold(scene, control, 1.0, 0.0)
+        pos, _, rot, _ = scene.robot.kinematics()
+    # With a 275 N/m spring, 1 mm of error would mean 0.3 N of uncompensated gravity.
+    np.testing.assert_allclose(pos, HOME_POS, atol=1e-3)
+    np.testing.assert_allclose(rot, HAND_AXES_WORLD, atol=1e-3)
+
+
+def test_torque_limits_are_enforced_in_the_simulation_loop():
+    with World() as world:
+        scene = Scene(world, visuals=False)
+        control = ArmControl(scene, *PAPER_STIFFNESS, 200.0, hand.HOLD_POSITION)
+        control.extra_wrench = np.array([5000.0, -5000.0, 5000.0, 500.0, 500.0, 500.0])
+        sent = []
+        command = scene.robot.command
+        scene.robot.command = lambda tau: (sent.append(np.array(tau[:N_ARM])), command(tau))
+        for _ in range(3):
+            control.step(HOME_POS, np.zeros(3), 255.0)
+            world.step()
+            applied = sent[-1]  # what went to setJointMotorControlArray(TORQUE_CONTROL)
+            unclipped = control.impedance.last_unclipped
+            assert np.all(np.abs(applied) <= IIWA14_TORQUE_LIMITS + 1e-9)
+            assert np.any(np.abs(unclipped) > IIWA14_TORQUE_LIMITS)  # the wrench did ask for more
+            saturated = np.abs(unclipped) > IIWA14_TORQUE_LIMITS
+            np.testing.assert_allclose(np.abs(applied[saturated]), IIWA14_TORQUE_LIMITS[saturated])
+
+
+def _hold(world, duration, counts, with_bottle=True):
+    scene = Scene(world, visuals=False)
+    if not with_bottle:
+        p.resetBasePositionAndOrientation(
+            scene.bottle, (3.0, 3.0, 0.1), (0, 0, 0, 1), physicsClientId=world.client
+        )
+    law = FingerLaw.calibrated(2.5, weight=BOTTLE_WEIGHT)
+    control = ArmControl(scene, *PAPER_STIFFNESS, law.f_min, hand.counts_to_position(counts, law.f_min))
+    scene.robot.reset(scene.q_home, [hand.HOLD_POSITION if with_bottle else 0.0])
+    if not with_bottle:
+        control.payload = 0.0
+    readings = static_hold(scene, control, duration, counts if with_bottle else 0.0)
+    return scene, control, readings
+
+
+def test_wrist_sensor_reads_the_bottles_weight_in_a_static_hold():
+    with World() as world:
+        scene, _, with_bottle = _hold(world, 0.3, 255.0)
+        rot = scene.robot.kinematics()[2]
+    with World() as world:
+        _, _, without = _hold(world, 0.3, 0.0, with_bottle=False)
+    # The sensor reports in the palm (hand) frame; in the world frame the difference is the bottle's weight.
+    delta = rot @ (with_bottle[-25:, :3].mean(axis=0) - without[-25:, :3].mean(axis=0))
+    np.testing.assert_allclose(np.abs(delta[2]), BOTTLE_WEIGHT, rtol=0.01)
+    assert np.linalg.norm(delta[:2]) < 0.05 * BOTTLE_WEIGHT
+
+
+def test_interaction_wrench_is_zero_in_the_hold_and_counts_a_lift():
+    with World() as world:
+        scene, control, readings = _hold(world, 0.4, 255.0)
+        sensor = WristSensor()
+        rot = scene.robot.kinematics()[2]
+        sensor.calibrate(readings[-25:], rot)
+        assert np.linalg.norm(sensor.interaction(readings[-1], rot)[:3]) < 0.2
+        # Someone lifting the bottle with 6 N: the interaction force points up with about 6 N.
+        for _ in range(100):
+            bottle_pos = scene.bottle_pose()[0]
+            p.applyExternalForce(
+                scene.bottle,
+                -1,
+                (0.0, 0.0, 6.0),
+                bottle_pos.tolist(),
+                p.WORLD_FRAME,
+                physicsClientId=world.client,
+            )
+            _, _, reading, _, _, rot = control.step(HOME_POS, np.zeros(3), 255.0)
+            world.step()
+        force_world = rot @ sensor.interaction(reading, rot)[:3]
+    np.testing.assert_allclose(force_world, [0.0, 0.0, 6.0], atol=0.6)
+
+
+def test_static_hold_does_not_slip_for_five_seconds_at_the_hold_command():
+    law = FingerLaw.calibrated(2.5, weight=BOTTLE_WEIGHT)
+    counts = law.command(BOTTLE_WEIGHT)  # what the law commands while the robot carries the whole weight
+    with World() as world:
+        scene, _, _ = _hold(world, 0.2, counts)
+        start = scene.bottle_pose()[0] - scene.robot.kinematics()[0]
+    with World() as world:
+        scene, control, _ = _hold(world, 5.0, counts)
+        end = scene.bottle_pose()[0] - scene.robot.kinematics()[0]
+    assert np.linalg.norm(end - start) < 5e-4  # the bottle stays put in the hand: no slip within 0.5 mm
+
+
+def test_f_min_is_the_closure_that_just_holds():
+    # The calibrated squeeze holds (creeps less than 1 mm in a second); 1 mm less lets the bottle slide away.
+    assert slip_in_static_hold(hand.HOLD_SQUEEZE, 1.0) < 1e-3
+    assert slip_in_static_hold(hand.HOLD_SQUEEZE - 1e-3, 1.0) > 0.05
+
+
+def test_grip_force_grows_with_the_command_beyond_the_touch_and_saturates():
+    law = FingerLaw.calibrated(2.5, weight=BOTTLE_WEIGHT)
+    at = [
+        hand.static_grip_force(hand.counts_to_position(c, law.f_min)) for c in (0.0, law.f_min, 230.0, 255.0)
+    ]
+    assert at[0] == 0.0  # open: no grip
+    assert at[1] == pytest.approx(hand.FINGER_STIFFNESS * hand.HOLD_SQUEEZE)  # f_min: the calibrated hold
+    assert at[1] < at[2] <= at[3] <= hand.FINGER_FORCE_LIMIT
