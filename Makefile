@@ -45,6 +45,7 @@ book: install
 bench: install
 	OMP_NUM_THREADS=1 $(PY) bench/episode.py
 	OMP_NUM_THREADS=1 $(PY) bench/fidelity.py
+	OMP_NUM_THREADS=1 $(PY) bench/rater_calibration.py
 	OMP_NUM_THREADS=1 $(PY) bench/gp.py
 	OMP_NUM_THREADS=1 $(PY) bench/creps.py
 	OMP_NUM_THREADS=1 $(PY) bench/trial.py

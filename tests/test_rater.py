@@ -20,6 +20,7 @@ def metrics(t=0.56, force=39.4, rate=250.0, torque=5.5, outcome="success"):
 TYPICAL = metrics()  # the medians of the authors' 44 real trials
 EXCELLENT = metrics(t=0.5, force=25.0, rate=150.0, torque=4.5)
 MID_SPEED = 0.55
+MIDDLING = metrics(t=0.8)  # a so-so handover: compared with the previous one rather than rated
 
 speeds = st.floats(0.1, 1.0)
 times = st.floats(0.5, 3.0)  # below 0.5 s a static release starts to feel too quick
@@ -35,14 +36,17 @@ def test_failures_score_between_1_and_2_whatever_the_numbers(outcome, speed):
         assert 1.0 <= true_quality(m, speed) <= 2.0
 
 
-def test_typical_real_trial_scores_about_7_and_an_excellent_one_about_9():
-    assert 6.5 <= true_quality(TYPICAL, MID_SPEED) <= 7.0
-    assert 8.5 <= true_quality(EXCELLENT, MID_SPEED) <= 9.5
-    assert true_quality(EXCELLENT, 0.1) >= 8.5
+def test_median_real_trial_scores_well_and_an_excellent_one_better():
+    # The taste is calibrated on the simulator's initial policy (about 6.8, bench/rater_calibration.py); the
+    # authors' median real trial, which includes learned policies, is better than that.
+    assert 7.5 <= true_quality(TYPICAL, MID_SPEED) <= 9.0
+    assert true_quality(EXCELLENT, MID_SPEED) > true_quality(TYPICAL, MID_SPEED) + 0.5
+    assert true_quality(EXCELLENT, 0.1) >= 9.0
 
 
 def test_a_slow_release_is_disliked_in_static_handovers():
-    assert true_quality(metrics(t=1.5), 0.1) < 4.0
+    assert true_quality(metrics(t=1.5), 0.1) < 6.0
+    assert true_quality(metrics(t=1.5), 0.1) < true_quality(metrics(t=0.55), 0.1) - 3.0
     # Within 0.6 s the duration hardly matters when the person stands still.
     assert abs(true_quality(metrics(t=0.45), 0.1) - true_quality(metrics(t=0.55), 0.1)) < 0.3
 
@@ -188,7 +192,7 @@ def _preference_agreement(q_gap_metrics, n=400, seed=0, **kwargs):
 
 
 def test_preferences_agree_with_the_truth_when_qualities_differ_a_lot():
-    pair = (metrics(t=0.5, force=30.0, rate=180.0), metrics(t=0.9, force=45.0, rate=300.0)), 0.5
+    pair = (metrics(t=0.75, force=30.0, rate=180.0), metrics(t=1.3, force=50.0, rate=350.0)), 0.5
     rater = SimulatedRater(0)
     gap = rater.true_quality(pair[0][0], 0.5) - rater.true_quality(pair[0][1], 0.5)
     assert gap > 2.0
@@ -196,12 +200,12 @@ def test_preferences_agree_with_the_truth_when_qualities_differ_a_lot():
 
 
 def test_preferences_are_a_coin_flip_when_qualities_are_equal():
-    pair = (TYPICAL, dict(TYPICAL)), 0.5
+    pair = (MIDDLING, dict(MIDDLING)), 0.5
     assert 0.4 < _preference_agreement(pair, n=600) < 0.6
 
 
 def test_preference_follows_the_probit_model():
-    a, b = metrics(t=0.56), metrics(t=0.62)
+    a, b = metrics(t=0.8), metrics(t=0.86)
     rater = SimulatedRater(0)
     gap = rater.true_quality(a, 0.5) - rater.true_quality(b, 0.5)
     expected = 0.5 * (1.0 + math.erf(gap / (math.sqrt(2.0) * rater.sigma_preference) / math.sqrt(2.0)))
@@ -211,9 +215,9 @@ def test_preference_follows_the_probit_model():
 
 def test_same_is_answered_for_close_episodes_when_enabled():
     rater = SimulatedRater(1, p_absolute_mid=0.0, same_threshold=0.5)
-    answers = [rater.feedback(1, TYPICAL, 0.5, previous=(0, TYPICAL, 0.5))[0] for _ in range(200)]
+    answers = [rater.feedback(1, MIDDLING, 0.5, previous=(0, MIDDLING, 0.5))[0] for _ in range(200)]
     assert any(isinstance(a, Same) for a in answers)
-    far = [rater.feedback(1, metrics(t=0.45, force=30.0), 0.5, previous=(0, metrics(t=1.1), 0.5))[0]
+    far = [rater.feedback(1, metrics(t=0.7, force=30.0), 0.5, previous=(0, metrics(t=1.4), 0.5))[0]
            for _ in range(200)]
     assert not any(isinstance(a, Same) for a in far)
 

@@ -68,6 +68,11 @@ class RaterTaste:
     torque_ok: float = 5.0  # Nm
     torque_weight: float = 0.05  # 1/(Nm)
     torque_width: float = 0.5  # Nm
+    # How strongly the penalties count, q = 1 + 9·exp(−sensitivity·P). The one number known about the authors'
+    # rater is that the hand-tuned initial policy averaged about 6.8; with the penalties above, the initial
+    # policy's episodes in our simulator average that at 0.45 (bench/rater_calibration.py measures it). The
+    # weights above keep the relative importance the paper describes; this one constant sets the scale.
+    sensitivity: float = 0.45
     # Failures, on the 1-10 scale.
     quality_drop: float = 1.0
     quality_no_release: float = 1.5
@@ -77,7 +82,7 @@ class RaterTaste:
         for name, value in vars(self).items():
             if not math.isfinite(value):
                 raise ValueError(f"RaterTaste.{name} = {value!r} must be a finite number")
-            if name.endswith(("weight", "_static", "_dynamic", "width")) and value < 0:
+            if name.endswith(("weight", "_static", "_dynamic", "width", "sensitivity")) and value < 0:
                 raise ValueError(f"RaterTaste.{name} = {value!r} must be non-negative")
             if name.startswith("quality_") and not 1.0 <= value <= 10.0:
                 raise ValueError(f"RaterTaste.{name} = {value!r} is outside the rating scale [1, 10]")
@@ -150,7 +155,7 @@ def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = R
         * _softplus_hinge(rate, taste.rate_ok, taste.rate_width)
         + taste.torque_weight * _softplus_hinge(torque, taste.torque_ok, taste.torque_width)
     )
-    return float(1.0 + 9.0 * math.exp(-penalty))
+    return float(1.0 + 9.0 * math.exp(-taste.sensitivity * penalty))
 
 
 class SimulatedRater:

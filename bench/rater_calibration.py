@@ -1,0 +1,74 @@
+"""How the simulated rater scores the paper's initial policy on our simulator (chapter 5).
+
+The authors' person rated the hand-tuned initial policy about 6.8 on average (Sec. 4.2); the rater's one scale
+constant (``RaterTaste.sensitivity``) is set so that ours does the same. This draws episodes from the initial
+policy π(ω|s) over contexts s ~ U(0.1, 1.0), runs them in the simulator and prints the mean true quality overall
+and per speed band, with the outcomes. Writes bench/results/rater_calibration.json.
+
+Run: ``.venv/bin/python bench/rater_calibration.py [--episodes N] [--seed S]``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+from collections import Counter  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from handover_tutorial.experiment import PAPER_INITIAL_REWARD  # noqa: E402
+from handover_tutorial.feedback.rater import RaterTaste, true_quality  # noqa: E402
+from handover_tutorial.learn.policy import LinearGaussianPolicy  # noqa: E402
+from handover_tutorial.sim.episode import run_episode  # noqa: E402
+
+BANDS = ((0.1, 0.4), (0.4, 0.7), (0.7, 1.0))
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=120)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    rng = np.random.default_rng(args.seed)
+    policy = LinearGaussianPolicy.initial()
+    speeds, qualities, outcomes = [], [], []
+    for _ in range(args.episodes):
+        s = float(rng.uniform(0.1, 1.0))
+        omega = policy.sample(np.array([[s]]), rng)[0]
+        episode = run_episode(omega, s, seed=int(rng.integers(2**31)))
+        speeds.append(s)
+        qualities.append(true_quality(episode.metrics, s))
+        outcomes.append(episode.metrics.outcome)
+    speeds, qualities = np.array(speeds), np.array(qualities)
+    bands = {}
+    for lo, hi in BANDS:
+        sel = (speeds >= lo) & (speeds <= hi)
+        bands[f"{lo}-{hi} m/s"] = float(qualities[sel].mean()) if sel.any() else None
+    figures = {
+        "episodes": args.episodes,
+        "sensitivity": RaterTaste().sensitivity,
+        "mean_true_quality": float(qualities.mean()),
+        "paper_initial_reward": PAPER_INITIAL_REWARD,
+        "ours_over_paper": float(qualities.mean() / PAPER_INITIAL_REWARD),
+        "by_speed": bands,
+        "outcomes": dict(Counter(outcomes)),
+    }
+    print(f"initial policy, {args.episodes} episodes: mean true quality {figures['mean_true_quality']:.2f} "
+          f"(paper's rater: {PAPER_INITIAL_REWARD}; ratio {figures['ours_over_paper']:.2f})")
+    for band, value in bands.items():
+        print(f"  {band:<12} {value:.2f}")
+    print(f"  outcomes: {figures['outcomes']}")
+    out = Path(__file__).resolve().parent / "results" / "rater_calibration.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(figures, indent=2))
+    return figures
+
+
+if __name__ == "__main__":
+    main()
