@@ -26,7 +26,11 @@ from .laplace import LaplaceResult, check_feedback, laplace_log_evidence, laplac
 #: σ_r stays above 0.25 because integer ratings carry at least their rounding error (1/√12 ≈ 0.29); without
 #: such floors a few ratings let the evidence interpolate them exactly with a huge signal variance.
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
-    "lengthscales": (0.05, 20.0),
+    # Inputs live in the unit box. A few hundred noisy answers in 8 dimensions cannot support wiggles shorter
+    # than about a third of the box: with a floor of 0.05 the evidence picked length scales near 0.1 for some
+    # parameters on the handover's feedback, the fit was biased upwards and worse on held-out episodes, and
+    # C-REPS then chased those wiggles. 0.3 predicted held-out true qualities best at E = 40 and 80.
+    "lengthscales": (0.3, 20.0),
     "signal_var": (0.05, 100.0),
     "sigma_p": (0.1, 10.0),
     "sigma_r": (0.25, 10.0),
