@@ -7,6 +7,7 @@ copy of its folder with one BLAS thread; two chapters run side by side on the tw
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -68,6 +69,31 @@ def test_ends_with_what_the_paper_says(path):
     tail = "\n".join(markdown[-2:]).lower()
     assert "what the paper says" in tail, f"{path.name}: no closing 'What the paper says / what we see' note"
     assert "further reading" in tail, f"{path.name}: no pointers for further reading at the end"
+
+
+def _nbgrader(cell: dict) -> dict:
+    return cell.get("metadata", {}).get("nbgrader", {})
+
+
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_cells_outside_the_exercises_never_call_the_students_functions(path):
+    """In a student release the exercise functions raise NotImplementedError: the rest of the chapter must run
+    on the package's implementation (``grip.calibrate``, ``impedance.critical_damping``), never on theirs."""
+    cells = _load(path)["cells"]
+    names = {
+        name
+        for cell in cells
+        if _nbgrader(cell).get("solution")
+        for name in re.findall(r"^def (\w+)", _source(cell), flags=re.M)
+    }
+    calls = [
+        (index, name)
+        for index, cell in enumerate(cells)
+        if cell["cell_type"] == "code" and not _nbgrader(cell).get("solution") and not _nbgrader(cell).get("grade")
+        for name in sorted(names)
+        if re.search(rf"(?<![.\w]){name}\s*\(", _source(cell))
+    ]
+    assert not calls, f"{path.name}: ungraded cells (index, function) call an exercise function: {calls}"
 
 
 def _execute(path: Path, outdir: Path) -> subprocess.CompletedProcess:
@@ -149,3 +175,20 @@ def test_test_mode_reaches_the_kernel():
     assert kernel_environment(test_mode=True)["HANDOVER_TUTORIAL_TEST"] == "1"
     assert "HANDOVER_TUTORIAL_TEST" not in kernel_environment(test_mode=False)
     assert kernel_environment(test_mode=True)["OMP_NUM_THREADS"] == "1"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_graded_cells_write_nothing_to_stderr(path, executed):
+    """nbgrader gives zero points to a graded cell that writes to stderr (a PyBullet banner, a warning)."""
+    _, notebook = executed[path.stem]
+    if notebook is None:
+        pytest.fail(f"{path.name} did not execute (see test_executes_in_test_mode)")
+    noisy = [
+        _nbgrader(cell)["grade_id"]
+        for cell in _code_cells(notebook)
+        if _nbgrader(cell).get("grade")
+        for output in cell.get("outputs", [])
+        if output.get("output_type") == "stream" and output.get("name") == "stderr"
+    ]
+    assert not noisy, f"{path.name}: graded cells {noisy} wrote to stderr"

@@ -1,0 +1,192 @@
+"""The checks of chapters 2 and 3 accept the package's own functions and reject typical wrong answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from handover_tutorial.exercises import ch02, ch03
+from handover_tutorial.sim import grip, impedance
+
+# --- chapter 2: the impedance wrench ------------------------------------------------------------------------
+
+
+def test_wrench_check_accepts_the_package():
+    ch02.check_impedance_wrench(impedance.impedance_wrench, n_cases=6)
+    ch02.check_impedance_wrench(impedance.impedance_wrench, seed=31, n_cases=3)
+
+
+def test_wrench_check_rejects_a_spring_that_pushes_away():
+    def wrong(error, error_rate, stiffness, damping):
+        return damping @ np.asarray(error_rate) - stiffness @ np.asarray(error)
+
+    with pytest.raises(AssertionError, match="pushes away from the reference"):
+        ch02.check_impedance_wrench(wrong)
+
+
+def test_wrench_check_rejects_diagonal_gains():
+    def wrong(error, error_rate, stiffness, damping):
+        return np.diag(damping) * np.asarray(error_rate) + np.diag(stiffness) * np.asarray(error)
+
+    with pytest.raises(AssertionError, match="only the diagonals"):
+        ch02.check_impedance_wrench(wrong)
+
+
+def test_wrench_check_rejects_swapped_gains():
+    def wrong(error, error_rate, stiffness, damping):
+        return stiffness @ np.asarray(error_rate) + damping @ np.asarray(error)
+
+    with pytest.raises(AssertionError):
+        ch02.check_impedance_wrench(wrong)
+
+
+def test_wrench_check_says_when_nothing_is_implemented():
+    def unsolved(error, error_rate, stiffness, damping):
+        raise NotImplementedError()
+
+    with pytest.raises(AssertionError, match="not implemented yet"):
+        ch02.check_impedance_wrench(unsolved)
+
+
+# --- chapter 2: critical damping ----------------------------------------------------------------------------
+
+
+def test_damping_checks_accept_the_package():
+    ch02.check_critical_damping_diagonal(impedance.critical_damping)
+    ch02.check_critical_damping(impedance.critical_damping, n_cases=6)
+    ch02.check_critical_damping(impedance.critical_damping, seed=23, n_cases=2)
+
+
+def _per_axis(stiffness, inertia):
+    return np.diag(2.0 * np.sqrt(np.diag(stiffness) * np.diag(inertia)))
+
+
+def test_damping_check_accepts_per_axis_damping_only_when_it_is_right():
+    # 2 sqrt(p λ) per axis is exact for diagonal P and Λ ...
+    ch02.check_critical_damping_diagonal(_per_axis)
+    # ... and wrong once the arm's inertia couples the axes: the message names the mistake.
+    with pytest.raises(AssertionError, match="per axis"):
+        ch02.check_critical_damping(_per_axis)
+
+
+def test_damping_check_rejects_a_missing_factor_two():
+    def wrong(stiffness, inertia):
+        return 0.5 * impedance.critical_damping(stiffness, inertia)
+
+    with pytest.raises(AssertionError, match="4 P"):
+        ch02.check_critical_damping_diagonal(wrong)
+
+
+def test_damping_check_rejects_an_unsymmetric_damper():
+    def wrong(stiffness, inertia):
+        # D = 2 L S^½ L with the closing transpose forgotten: a plausible slip that breaks the symmetry.
+        chol = np.linalg.cholesky(inertia)
+        reduced = np.linalg.solve(chol, np.linalg.solve(chol, stiffness).T)
+        omega2, modes = np.linalg.eigh(0.5 * (reduced + reduced.T))
+        root = (modes * np.sqrt(np.clip(omega2, 0.0, None))) @ modes.T
+        return 2.0 * chol @ root @ chol
+
+    with pytest.raises(AssertionError, match="not symmetric"):
+        ch02.check_critical_damping(wrong)
+
+
+# --- chapter 3: the finger law ------------------------------------------------------------------------------
+
+
+def test_finger_check_accepts_the_package():
+    ch03.check_finger_position(grip.finger_position, n_cases=8)
+
+
+def test_finger_check_rejects_a_law_without_saturation():
+    def wrong(load, slope, f_min):
+        return f_min + slope * np.asarray(load, dtype=float)
+
+    with pytest.raises(AssertionError, match="cannot exceed full closure"):
+        ch03.check_finger_position(wrong)
+
+
+def test_finger_check_rejects_a_law_that_only_saturates_at_the_top():
+    def wrong(load, slope, f_min):
+        return np.minimum(f_min + slope * np.asarray(load, dtype=float), grip.F_CLOSED)
+
+    with pytest.raises(AssertionError, match="below fully open"):
+        ch03.check_finger_position(wrong)
+
+
+def test_finger_check_rejects_a_sign_error():
+    def wrong(load, slope, f_min):
+        return np.clip(f_min - slope * np.asarray(load, dtype=float), grip.F_OPEN, grip.F_CLOSED)
+
+    with pytest.raises(AssertionError):
+        ch03.check_finger_position(wrong)
+
+
+# --- chapter 3: the release point ---------------------------------------------------------------------------
+
+
+def _package_threshold(slope, weight, f_min, pivot_load):
+    return grip.release_threshold(slope, weight, f_min=f_min, pivot_load=pivot_load)
+
+
+def test_threshold_check_accepts_the_package():
+    ch03.check_release_threshold(_package_threshold, n_cases=10)
+
+
+def test_threshold_check_rejects_zero_for_a_zero_slope():
+    def wrong(slope, weight, f_min, pivot_load):
+        return 0.0 if slope == 0 else _package_threshold(slope, weight, f_min, pivot_load)
+
+    with pytest.raises(AssertionError, match="never move"):
+        ch03.check_release_threshold(wrong)
+
+
+def test_threshold_check_rejects_a_forgotten_pivot():
+    def wrong(slope, weight, f_min, pivot_load):
+        return _package_threshold(slope, weight, f_min, 0.0)
+
+    with pytest.raises(AssertionError):
+        ch03.check_release_threshold(wrong)
+
+
+def test_threshold_check_rejects_a_negative_force():
+    def wrong(slope, weight, f_min, pivot_load):
+        if slope == 0:
+            return math.inf
+        return weight - pivot_load - (grip.F_CLOSED - f_min) / slope  # no max(0, ...)
+
+    with pytest.raises(AssertionError):
+        ch03.check_release_threshold(wrong)
+
+
+# --- chapter 3: the calibration -----------------------------------------------------------------------------
+
+
+def _package_calibrate(weight, statements):
+    return grip.calibrate(weight, statements=statements)
+
+
+def test_calibrate_check_accepts_the_package():
+    ch03.check_calibrate(_package_calibrate, n_cases=6)
+
+
+def test_calibrate_check_rejects_the_span_for_f_min():
+    def wrong(weight, statements):
+        f_min, pivot = _package_calibrate(weight, statements)
+        return grip.F_CLOSED - f_min, pivot
+
+    with pytest.raises(AssertionError, match="f_min"):
+        ch03.check_calibrate(wrong)
+
+
+def test_calibrate_check_rejects_a_pivot_from_the_wrong_statement_sign():
+    def wrong(weight, statements):
+        f_min, pivot = _package_calibrate(weight, statements)
+        return f_min, -pivot
+
+    with pytest.raises(AssertionError, match="F_pivot"):
+        ch03.check_calibrate(wrong)
+
+
+def test_calibrate_check_rejects_a_single_value():
+    with pytest.raises(AssertionError):
+        ch03.check_calibrate(lambda weight, statements: _package_calibrate(weight, statements)[0])
