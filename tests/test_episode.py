@@ -5,6 +5,7 @@ import pytest
 
 from handover_tutorial import params
 from handover_tutorial.sim import run_episode
+from handover_tutorial.sim.episode import CONTACT_STOP
 from handover_tutorial.sim.fidelity import FAILURES
 from handover_tutorial.sim.record import OUTCOMES, Episode
 
@@ -76,11 +77,31 @@ def test_a_successful_episode_ends_with_the_person_holding_the_bottle_away_from_
         ({"params": {"stiffness_q": 1.0}}, "stiffness_q"),
         ({"params": np.ones(5)}, "5"),
         ({"record_every": 0}, "record_every = 0"),
+        ({"contact_stop": -1.0}, "contact_stop = -1"),
     ],
 )
 def test_bad_inputs_raise_value_error_naming_the_value(kwargs, value):
     with pytest.raises(ValueError, match=value):
         run_episode(**kwargs)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_once_the_wrist_feels_the_person_the_arm_holds_its_ground_and_releases_sooner(seed):
+    held = run_episode(speed=0.55, seed=seed)
+    dragged = run_episode(speed=0.55, seed=seed, contact_stop=None)
+    felt = np.linalg.norm(held.wrist_force, axis=1) > CONTACT_STOP
+    first = int(np.argmax(felt))
+    # The stop acts on the low-passed force (15 Hz): within a few periods of the raw force's crossing.
+    later = np.searchsorted(held.time, held.time[first] + 0.05)
+    assert felt.any() and set(held.extra["tracker_mode"][later:]) == {"hold"}
+
+    def travel_along_the_walk(ep):  # how far the robot hand went along world +y until the release
+        end = np.searchsorted(ep.time, ep.extra["release_time"])
+        return ep.robot_hand_pos[end, 1] - ep.robot_hand_pos[first, 1]
+
+    assert held.outcome == dragged.outcome == "success"
+    assert travel_along_the_walk(held) < travel_along_the_walk(dragged) - 0.02
+    assert held.metrics.handover_time < dragged.metrics.handover_time
 
 
 def test_a_blow_up_is_reported_as_unstable_and_does_not_raise():

@@ -190,6 +190,32 @@ def test_after_the_horizon_the_reference_stops_and_stays():
     np.testing.assert_array_equal(generator.ref_pos, HOME)
 
 
+def test_finish_brakes_the_reference_within_the_acceleration_limit_and_holds_it():
+    dt, max_accel = 0.005, 1.0
+    generator = TrajectoryGenerator(HOME, 0.2, 0.6, max_speed=0.5, max_accel=max_accel)
+    # Track a hand standing 0.4 m away until the reference moves at full speed, then finish.
+    hand = HOME - APPROACH * 0.4
+    t = 0.0
+    while np.linalg.norm(generator.ref_vel) < 0.3:
+        generator.update(t, hand, generator.ref_pos)
+        t += dt
+    speed_before = float(np.linalg.norm(generator.ref_vel))
+    generator.finish()
+    assert generator.finished and generator.mode == "hold"
+    speeds = []
+    for _ in range(400):
+        _, vel = generator.update(t, hand, generator.ref_pos)
+        speeds.append(float(np.linalg.norm(vel)))
+        t += dt
+    speeds = np.array(speeds)
+    # It brakes (no jump to rest) at most max_accel, is at rest after speed/max_accel, and stays put.
+    assert np.all(np.diff(np.r_[speed_before, speeds]) >= -max_accel * dt - 1e-12)
+    assert speeds[0] > 0.0
+    rest = int(np.ceil(speed_before / (max_accel * dt))) + 1
+    np.testing.assert_array_equal(speeds[rest:], 0.0)
+    assert generator.mode == "hold"
+
+
 # --- limits and determinism ---------------------------------------------------------------------------------
 
 

@@ -9,7 +9,9 @@ period:
 2. the grip-release law (:class:`~handover_tutorial.sim.grip.FingerLaw`, slope m from ω) turns F_l into a
    finger command; the finger drive presses the bottle accordingly;
 3. the tracker sees the person's hand at 30 Hz, the trajectory generator (d_min, d_max from ω) moves the
-   impedance reference, and the impedance law (stiffnesses from ω) gives the arm's torques;
+   impedance reference, and the impedance law (stiffnesses from ω) gives the arm's torques; once the wrist
+   feels about the bottle's weight (``CONTACT_STOP``) the reference brakes and stays, so the person's pull
+   loads the arm's springs instead of dragging the reference along;
 4. the person's arm, hand and grip act (:class:`~handover_tutorial.sim.human.Human`), and the world steps.
 
 The robot lets go only through the physics: as the fingers open, the friction they can hold drops below what
@@ -68,6 +70,12 @@ UNSTABLE_CHECK = 5  # control periods between checks (25 ms: a blow-up is caught
 #: The trajectory generator (and the 30 Hz tracker behind it) is updated every this many control periods
 #: (100 Hz, still three updates per camera frame).
 GENERATOR_EVERY = 2
+#: Once the wrist feels this much interaction force (N, about the bottle's weight: the person has taken it and
+#: pulls), the trajectory generator stops following: the reference brakes and stays, and the arm holds the
+#: handover point with its impedance. Extrapolating on would drag the reference along with the person's pull,
+#: so the pull would load the arm's springs slowly and the fingers would open late (mid-speed handovers of
+#: about 1 s instead of the real 0.4-0.6 s).
+CONTACT_STOP = 20.0
 
 
 def run_episode(
@@ -81,6 +89,7 @@ def run_episode(
     patience: float = PATIENCE,
     time_step: float = TIME_STEP,
     person: Person | None = None,
+    contact_stop: float | None = CONTACT_STOP,
 ) -> Episode:
     """Simulate one handover and return its record.
 
@@ -95,6 +104,8 @@ def run_episode(
         a coarse step shows how the physics fails).
     person: a :class:`~handover_tutorial.sim.human.Person` to use instead of the one the seed draws (the seed
         still decides the tracker noise), e.g. to show what a weak grip does.
+    contact_stop: the wrist force in N at which the reference stops following the person (None: the
+        generator extrapolates on for its full horizon, dragged along by the pull).
     Returns an :class:`~handover_tutorial.sim.record.Episode` with all time series (T samples at 200 Hz, time
     0 when the person starts walking, after a 0.2 s settling of the static hold) and its metrics, computed on
     the record up to the release. ``extra`` holds: ``release_time``, ``contact_time`` (the person's palm
@@ -113,6 +124,8 @@ def run_episode(
         raise ValueError(f"patience = {patience} s must be finite and > 0")
     if max_time is not None and not (math.isfinite(max_time) and max_time > 0):
         raise ValueError(f"max_time = {max_time} s must be finite and > 0")
+    if contact_stop is not None and not (math.isfinite(contact_stop) and contact_stop > 0):
+        raise ValueError(f"contact_stop = {contact_stop} N must be finite and > 0 (or None)")
     seed_value = int(seed)
     si = skill.to_si(omega)
     rng = np.random.default_rng(seed_value)
@@ -131,10 +144,13 @@ def run_episode(
             max_time,
             int(record_every),
             float(patience),
+            None if contact_stop is None else float(contact_stop),
         )
 
 
-def _simulate(world: World, omega, si, speed, seed, person, tracker_rng, max_time, record_every, patience):
+def _simulate(
+    world: World, omega, si, speed, seed, person, tracker_rng, max_time, record_every, patience, contact_stop
+):
     dt = world.time_step
     law = FingerLaw.calibrated(si["finger_slope"], weight=BOTTLE_WEIGHT)
     scene = Scene(world, visuals=world.gui)
@@ -196,7 +212,10 @@ def _simulate(world: World, omega, si, speed, seed, person, tracker_rng, max_tim
         q, dq, reading, tcp, orn, rot = control.step(ref_pos, ref_vel, counts)
         wrench = sensor.interaction(reading, rot)
         fx, fy, fz = wrist_filter(wrench)[:3].tolist()
-        counts = law.command(weight - math.sqrt(fx * fx + fy * fy + fz * fz))
+        felt = math.sqrt(fx * fx + fy * fy + fz * fz)
+        counts = law.command(weight - felt)
+        if contact_stop is not None and felt > contact_stop and not generator.finished:
+            generator.finish()
         pose = human.pose()
         hand_pos = pose[0]
         if i % GENERATOR_EVERY == 0:

@@ -35,7 +35,7 @@ FAILURES: dict[str, dict] = {
     # The same setting with a faster person: released, but late ("lasted for 1 to 2 seconds").
     "late_release": {
         "params": {"stiffness_x": 50.0, "stiffness_y": 100.0, "stiffness_z": 50.0, "finger_slope": 7.0},
-        "speed": 0.6,
+        "speed": 0.5,
         "seeds": (0, 1),
         "run": {},
         "expect": "success with a handover time of 1-2 s",

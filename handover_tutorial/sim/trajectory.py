@@ -11,7 +11,8 @@ velocity and, depending on the distance d between that estimate and the robot ha
 - ``"extrapolate"``: d < d_min, where vision is unreliable (occlusion by the robot hand and the bottle):
   frames are ignored and the reference moves towards the hand position predicted by the last line fit, for at
   most ``horizon`` seconds (the paper: "for the next second"). After that the reference stops where it is and
-  stays in ``"hold"`` until :meth:`TrajectoryGenerator.reset`.
+  stays in ``"hold"`` until :meth:`TrajectoryGenerator.reset`. :meth:`TrajectoryGenerator.finish` ends the
+  following early (the episode calls it once the wrist feels the person take the bottle).
 
 The reference is what the impedance controller follows, so it is smooth: its speed never exceeds max_speed and
 its velocity changes by at most max_accel·dt per step; it approaches a target with the braking speed
@@ -136,6 +137,15 @@ class TrajectoryGenerator:
         self.extrapolation_start: float | None = None
         self.distance = math.inf  # m, hand estimate to robot hand at the last update
 
+    def finish(self) -> None:
+        """Stop following now: the reference brakes at max_accel and stays put until :meth:`reset`.
+
+        Called when the wrist feels the person: from then on the arm holds the handover point with its
+        impedance, so the person's pull loads the arm's springs instead of dragging the reference along.
+        """
+        self._finished = True
+        self._mode = "hold"
+
     @property
     def mode(self) -> str:
         """``"hold"``, ``"track"`` or ``"extrapolate"`` (see the module docstring)."""
@@ -143,7 +153,7 @@ class TrajectoryGenerator:
 
     @property
     def finished(self) -> bool:
-        """True once the extrapolation horizon has run out (the reference then stays put)."""
+        """True once the extrapolation horizon has run out or :meth:`finish` was called (the reference stays)."""
         return self._finished
 
     def hand_estimate(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
