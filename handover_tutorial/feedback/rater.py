@@ -10,13 +10,15 @@ Chapter 5 ("Feedback") derives it from what the paper reports about its human ra
 - absolute ratings were given mostly for very good or very bad handovers, otherwise the person compared the
   handover with the previous one.
 
-The quality is q = 1 + 9·exp(−P), with P ≥ 0 a sum of smooth hinge penalties (softplus) on the handover
+The quality is q = 1 + 9·exp(−κP), with P ≥ 0 a sum of smooth hinge penalties (softplus) on the handover
 time, the peak force, the peak force rate ("jerk") and the peak torque beyond comfortable levels. The weights
 and the preferred time window move linearly with the hand speed from the static (s = 0.1 m/s) to the dynamic
-(s = 1 m/s) case. All constants live in :class:`RaterTaste`, calibrated against the authors' 44 real trials:
-a median trial (0.56 s, 39.4 N, ~250 N/s, ~5.5 Nm) scores about 6.8 at a middle speed (8.2 static, 5.2 at
-1 m/s), an excellent one (0.5 s, 25 N, 150 N/s) about 9. The time to the force peak is not used: in those
-trials it follows the handover time.
+(s = 1 m/s) case. All constants live in :class:`RaterTaste`. The comfortable levels and the relative
+weights follow the paper's observations and the authors' 44 real trials; one scale constant
+(``RaterTaste.sensitivity``) is set so that the paper's initial policy, run in our simulator, averages about
+6.8, as the authors' person rated it. With it, the authors' median real trial (0.56 s, 39.4 N, ~250 N/s,
+~5.5 Nm) scores about 8 at a middle speed and an excellent one (0.5 s, 25 N, 150 N/s) about 9. The time to the
+force peak is not used: in those trials it follows the handover time.
 """
 
 from __future__ import annotations
@@ -70,9 +72,9 @@ class RaterTaste:
     torque_width: float = 0.5  # Nm
     # How strongly the penalties count, q = 1 + 9·exp(−sensitivity·P). The one number known about the authors'
     # rater is that the hand-tuned initial policy averaged about 6.8; with the penalties above, the initial
-    # policy's episodes in our simulator average that at 0.45 (bench/rater_calibration.py measures it). The
+    # policy's episodes in our simulator average that at 0.6 (bench/rater_calibration.py measures it). The
     # weights above keep the relative importance the paper describes; this one constant sets the scale.
-    sensitivity: float = 0.45
+    sensitivity: float = 0.6
     # Failures, on the 1-10 scale.
     quality_drop: float = 1.0
     quality_no_release: float = 1.5
@@ -178,8 +180,8 @@ class SimulatedRater:
         sigma_rating: float = 0.7,
         sigma_preference: float = 0.5,
         absolute_low: float = 3.0,
-        absolute_high: float = 8.5,
-        p_absolute_mid: float = 0.1,
+        absolute_high: float = 8.0,
+        p_absolute_mid: float = 0.15,
         same_threshold: float = 0.0,
     ):
         for name, value in (
