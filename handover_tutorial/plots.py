@@ -99,19 +99,24 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
     return fig
 
 
-def force_rate(time: np.ndarray, force: np.ndarray) -> np.ndarray:
-    """d|F|/dt of a (T, 3) force series on time (T,), in N/s (central differences)."""
+def force_rate(time: np.ndarray, force: np.ndarray, sample_rate: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+    """d|F|/dt of a (T, 3) force series on time (T,), in N/s, the way the authors measured it: |F| averaged in
+    bins of 1/sample_rate s (their sensor log ran at 50 Hz), then differenced. Returns (times (B,), rates (B,))."""
+    from handover_tutorial.sim.metrics import resample
+
     magnitude = np.linalg.norm(np.asarray(force, dtype=float), axis=1)
-    if len(magnitude) < 2:
-        return np.zeros_like(magnitude)
-    return np.gradient(magnitude, np.asarray(time, dtype=float))
+    t, m = resample(np.asarray(time, dtype=float), magnitude, sample_rate)
+    if len(m) < 2:
+        return t, np.zeros_like(m)
+    return t, np.gradient(m, t)
 
 
 def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float = 2.0):
     """Interaction force |F| and its rate during handovers (the paper's force figures), one column per episode.
 
     episodes: label -> :class:`handover_tutorial.sim.record.Episode`. Each plot starts shortly before contact
-    (|F| > 5 N) and spans ``window`` seconds.
+    (|F| > 5 N) and ends at the release (``episode.extra["release_time"]``, when known) or after ``window`` s;
+    the rate is taken at 50 Hz like the metrics.
     """
     labels = list(episodes)
     if fig is None:
@@ -124,14 +129,17 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
         magnitude = np.linalg.norm(force, axis=1)
         contact = np.flatnonzero(magnitude > 5.0)
         t0 = t[contact[0]] - 0.1 if len(contact) else t[0]
-        keep = (t >= t0) & (t <= t0 + window)
+        release = getattr(ep, "extra", {}).get("release_time")
+        t_end = min(t0 + window, release + 0.05) if release is not None else t0 + window
+        keep = (t >= t0) & (t <= t_end)
         ax_f, ax_r = axes[0, k], axes[1, k]
         for axis, name in enumerate("xyz"):
             ax_f.plot(t[keep] - t0, force[keep, axis], lw=1, label=f"F{name}")
         ax_f.plot(t[keep] - t0, magnitude[keep], color="k", lw=1.5, label="|F|")
         ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
         ax_f.set_ylabel("force [N]")
-        ax_r.plot(t[keep] - t0, force_rate(t, force)[keep], color="C3", lw=1)
+        t_rate, rate = force_rate(t[keep], force[keep])
+        ax_r.plot(t_rate - t0, rate, color="C3", lw=1)
         ax_r.set_ylabel("d|F|/dt [N/s]")
         ax_r.set_xlabel("time from contact [s]")
     axes[0, 0].legend(fontsize=7)
