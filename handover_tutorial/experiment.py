@@ -23,7 +23,7 @@ import numpy as np
 from handover_tutorial import params as P
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import SimulatedRater
-from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial
+from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
 #: The paper's figures (Sec. 4.2) printed beside ours.
@@ -123,11 +123,7 @@ def run_experiment(
     """
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
     trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue)
-    seeds = [seed + k for k in range(n_trials)]
-    if executor is None:
-        results = [trial(s) for s in seeds]
-    else:
-        results = [f.result() for f in [executor.submit(trial, s) for s in seeds]]
+    results = run_trials(trial, [seed + k for k in range(n_trials)], executor)
     return summarize(results, settings)
 
 
@@ -146,7 +142,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings) -> dict:
             "true_quality": [u.true_quality for u in r.updates],
             "kl": [u.kl for u in r.updates],
             "effective_sample_size": [u.effective_sample_size for u in r.updates],
-            "success_rate": _success_rates(r, settings),
+            "success_rate": _success_rates(r),
             "policies": [u.policy_before for u in r.updates] + [r.policy],
         })
     first = [c["expected_reward"][0] for c in curves]
@@ -180,13 +176,13 @@ def summarize(results: list[TrialResult], settings: LoopSettings) -> dict:
     }
 
 
-def _success_rates(result: TrialResult, settings: LoopSettings) -> list[float]:
+def _success_rates(result: TrialResult) -> list[float]:
+    """The fraction of successful handovers in each batch (the newest L episodes before each update)."""
     rates, start = [], 0
-    for h, update in enumerate(result.updates):
+    for update in result.updates:
         batch = result.episodes[start:update.n_episodes]
         rates.append(float(np.mean([e.get("outcome") == "success" for e in batch])) if batch else math.nan)
         start = update.n_episodes
-        del h
     return rates
 
 
