@@ -16,10 +16,8 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
@@ -38,6 +36,7 @@ Q = 500
 REPEATS = 50
 TARGET_MS = 20.0
 EPSILON = 0.75
+from results_file import write_results  # noqa: E402
 
 
 def _problem(seed: int):
@@ -111,10 +110,7 @@ def main() -> dict:
     print(f"  weighted ML fit        {fit_ms:8.3f} ms")
     print(f"  KL = {diag.kl:.4f} (ε = {EPSILON}), "
           f"effective sample size {diag.effective_sample_size:.1f} of {Q}")
-    out = Path(__file__).resolve().parent / "results" / "creps.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(figures, indent=2) + "\n")
-    print(f"  written to bench/results/{out.name}")
+    write_results("creps", figures)
     return figures
 
 

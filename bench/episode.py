@@ -23,10 +23,8 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -39,6 +37,7 @@ from handover_tutorial.sim.scene import BOTTLE_WEIGHT, ArmControl, Scene, static
 SPEEDS = tuple(round(0.1 * k, 1) for k in range(1, 11))
 SEEDS = (0, 1)
 HOLD_SECONDS = 5.0
+from results_file import write_results  # noqa: E402
 
 
 class _PhysicsClock:
@@ -160,10 +159,7 @@ def main() -> dict:
         f"  static hold {hold['seconds']:g} s at {hold['hold_counts']:.0f} counts: bottle slid "
         f"{hold['slip_m'] * 1000:.3f} mm in the hand"
     )
-    out = Path(__file__).resolve().parent / "results" / "episode.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(figures, indent=2) + "\n")
-    print(f"  written to bench/results/{out.name}")
+    write_results("episode", figures)
     return figures
 
 

@@ -15,14 +15,13 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-import json  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 from handover_tutorial.sim.episode import run_episode  # noqa: E402
 from handover_tutorial.sim.fidelity import FAILURES, fidelity_summary, markdown_table  # noqa: E402
 
 SPEEDS = tuple(round(0.1 * k, 1) for k in range(1, 11))
 SEEDS = (0, 1)
+from results_file import write_results  # noqa: E402
 
 
 def failures() -> list[dict]:
@@ -60,10 +59,7 @@ def main() -> dict:
         print(f"  {name}: {case['params']}{extra} at s = {case['speed']} m/s, seeds {case['seeds']}")
         print(f"      got {got}")
         print(f"      expected {case['expect']}")
-    out = Path(__file__).resolve().parent / "results" / "fidelity.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"  written to bench/results/{out.name}")
+    write_results("fidelity", summary)
     return summary
 
 

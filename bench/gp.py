@@ -11,13 +11,12 @@ Run: .venv/bin/python bench/gp.py   (figures printed and written to bench/result
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from results_file import write_results
 from scipy.linalg import cho_solve, cholesky, eigh
 
 from handover_tutorial.learn.gp import LatentRewardGP
@@ -125,10 +124,7 @@ def main() -> dict:
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                     "blas_threads_env": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}},
     }
-    out = Path(__file__).resolve().parent / "results" / "gp.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {out.relative_to(Path(__file__).resolve().parent.parent)}")
+    write_results("gp", result)
     return result
 
 

@@ -16,11 +16,10 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 from collections import Counter  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from results_file import write_results  # noqa: E402
 
 from handover_tutorial.experiment import PAPER_INITIAL_REWARD  # noqa: E402
 from handover_tutorial.feedback.rater import RaterTaste, true_quality  # noqa: E402
@@ -64,9 +63,7 @@ def main() -> dict:
     for band, value in bands.items():
         print(f"  {band:<12} {value:.2f}")
     print(f"  outcomes: {figures['outcomes']}")
-    out = Path(__file__).resolve().parent / "results" / "rater_calibration.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(figures, indent=2))
+    write_results("rater_calibration", figures)
     return figures
 
 

@@ -15,10 +15,10 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+
+from results_file import write_results  # noqa: E402
 
 from handover_tutorial import experiment  # noqa: E402
 from handover_tutorial.learn.loop import LoopSettings  # noqa: E402
@@ -65,10 +65,7 @@ def main() -> dict:
           f"(target < {TARGET_S:.0f} s, ratio {wall / TARGET_S:.2f})")
     print(f"  simulation {simulated['time']:.1f} s ({figures['simulation_share']:.0%}), "
           f"{figures['per_episode_s'] * 1000:.0f} ms per episode; learning and the rest {learning:.1f} s")
-    out = Path(__file__).resolve().parent / "results" / "trial.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(figures, indent=2))
-    print(f"wrote {out.relative_to(Path.cwd()) if out.is_relative_to(Path.cwd()) else out}")
+    write_results("trial", figures)
     return figures
 
 
