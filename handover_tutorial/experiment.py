@@ -25,10 +25,7 @@ from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import SimulatedRater
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
-
-#: The paper's figures (Sec. 4.2) printed beside ours.
-PAPER_INITIAL_REWARD = 6.8
-PAPER_FINAL_REWARD = 8.0
+from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD  # printed beside ours
 
 
 def gp_inputs(contexts: np.ndarray, omegas: np.ndarray) -> np.ndarray:

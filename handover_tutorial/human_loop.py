@@ -18,7 +18,6 @@ ipywidgets is imported only when a panel is built, so this module imports withou
 
 from __future__ import annotations
 
-import io
 import os
 import weakref
 from collections.abc import Callable, Sequence
@@ -28,11 +27,12 @@ from typing import Any
 import numpy as np
 
 from handover_tutorial import TEST_MODE, params
-from handover_tutorial.experiment import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD, gp_inputs
+from handover_tutorial.experiment import gp_inputs
 from handover_tutorial.feedback.log import FeedbackLog, LoggedEpisode
 from handover_tutorial.feedback.records import Record
 from handover_tutorial.learn.loop import LearningLoop, LoopSettings, UpdateRecord
 from handover_tutorial.learn.policy import LinearGaussianPolicy
+from handover_tutorial.plots import live_curve_png, plot_live_curve  # noqa: F401  (the live curve of chapter 9)
 
 #: Batches a person can rate in about ten minutes: 6 episodes before the first update, then 4 before each of
 #: the other 4 updates (22 episodes in all), with Q = 300 artificial samples per update.
@@ -75,67 +75,6 @@ def total_episodes(settings: LoopSettings) -> int:
 def answered_episode(record: Record) -> int:
     """The episode an answer was given for: the newer of the two in a comparison with the previous one."""
     return max(record.episode_ids)
-
-
-def plot_live_curve(history: Sequence[UpdateRecord], ax, *, first_batch: int | None = None) -> None:
-    """Draw the learning curve so far on a matplotlib Axes: the GP's expected latent reward of each batch
-    (mean ± std over its L episodes, on the 1-10 scale) against E, the episodes rated before that update, with
-    the paper's figures (about 6.8 initially, about 8 after learning) for reference.
-
-    history: the loop's UpdateRecords; first_batch: L of the first batch, to say when the first point appears.
-    """
-    ax.clear()
-    ax.axhline(PAPER_INITIAL_REWARD, color="0.6", ls=":", lw=1)
-    ax.axhline(PAPER_FINAL_REWARD, color="0.6", ls="--", lw=1)
-    ax.text(
-        0.01,
-        PAPER_INITIAL_REWARD,
-        " paper: initial policy",
-        transform=ax.get_yaxis_transform(),
-        va="bottom",
-        fontsize=8,
-        color="0.4",
-    )
-    ax.text(
-        0.01,
-        PAPER_FINAL_REWARD,
-        " paper: after learning",
-        transform=ax.get_yaxis_transform(),
-        va="bottom",
-        fontsize=8,
-        color="0.4",
-    )
-    if history:
-        e = np.array([u.n_episodes for u in history], dtype=float)
-        mean = np.array([u.expected_reward for u in history])
-        std = np.array([u.expected_reward_std for u in history])
-        ax.fill_between(e, mean - std, mean + std, color="C0", alpha=0.2, lw=0)
-        ax.plot(e, mean, "o-", color="C0", label="your latent reward (GP), ± std of the batch")
-        ax.set_xlim(0, max(e.max() * 1.1, 1))
-        ax.legend(loc="lower right", fontsize=8)
-    else:
-        when = f" after your first {first_batch} answers" if first_batch else " after the first batch"
-        ax.text(0.5, 0.5, "the curve appears" + when, transform=ax.transAxes, ha="center", va="center")
-        ax.set_xlim(0, first_batch or 1)
-    ax.set_ylim(1, 10)
-    ax.set_xlabel("episodes rated before the update, E")
-    ax.set_ylabel("expected latent reward (1-10)")
-    ax.set_title("learning from your feedback")
-
-
-def live_curve_png(
-    history: Sequence[UpdateRecord], *, first_batch: int | None = None, dpi: int = 80
-) -> bytes:
-    """:func:`plot_live_curve` rendered to PNG bytes (no pyplot: works under any backend, also headless)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6, 3.2), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
-    plot_live_curve(history, fig.add_subplot(), first_batch=first_batch)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    return buffer.getvalue()
 
 
 def _default_runner(omega: np.ndarray, speed: float, seed: int):

@@ -64,6 +64,10 @@ UPPER = np.array([p.high for p in PARAMETERS])
 SPEED_MIN = 0.1
 SPEED_MAX = 1.0
 
+#: The paper's expected latent reward of the initial policy and after learning (Sec. 4.2, 1-10 scale).
+PAPER_INITIAL_REWARD = 6.8
+PAPER_FINAL_REWARD = 8.0
+
 #: The paper's learned policy mean (Sec. 4.2, "The learned policy"), paper's units. x and z are "almost 100 N/m
 #: lower" than the initial 275 N/m; the paper gives no exact number for them.
 PAPER_LEARNED_MEAN = {

@@ -1,12 +1,14 @@
 """Every figure the chapters and ``make run`` show. Each function draws on axes it is given (or makes them) and
 returns the figure, so chapters, the command line and headless tests (Agg) share one implementation.
 
-Chapter 4 uses :func:`handover_forces`; chapter 8 and ``python -m handover_tutorial learn`` use
-:func:`learning_curve`, :func:`policy_parameters` and :func:`save_experiment_figures`.
+Chapter 4 uses :func:`handover_forces`; chapter 9 :func:`plot_live_curve`; chapter 8 and
+``python -m handover_tutorial learn`` use :func:`learning_curve`, :func:`policy_parameters` and
+:func:`save_experiment_figures`.
 """
 
 from __future__ import annotations
 
+import io
 import pathlib
 from collections.abc import Mapping, Sequence
 
@@ -15,6 +17,7 @@ import numpy as np
 from scipy import stats
 
 from handover_tutorial import params as P
+from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD
 
 
 def confidence_band(curves: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -167,3 +170,49 @@ def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples:
         fig.savefig(written[-1], dpi=120, bbox_inches="tight")
         plt.close(fig)
     return written
+
+
+def plot_live_curve(history: Sequence, ax, *, first_batch: int | None = None) -> None:
+    """Draw the learning curve so far on a matplotlib Axes: the GP's expected latent reward of each batch
+    (mean ± std over its L episodes, on the 1-10 scale) against E, the episodes rated before that update, with
+    the paper's figures (about 6.8 initially, about 8 after learning) for reference. Chapter 9 shows it live.
+
+    history: the loop's UpdateRecords; first_batch: L of the first batch, to say when the first point appears.
+    """
+    ax.clear()
+    ax.axhline(PAPER_INITIAL_REWARD, color="0.6", ls=":", lw=1)
+    ax.axhline(PAPER_FINAL_REWARD, color="0.6", ls="--", lw=1)
+    marks = ((PAPER_INITIAL_REWARD, " paper: initial policy"), (PAPER_FINAL_REWARD, " paper: after learning"))
+    for level, label in marks:
+        ax.text(0.01, level, label, transform=ax.get_yaxis_transform(), va="bottom", fontsize=8, color="0.4")
+    if history:
+        e = np.array([u.n_episodes for u in history], dtype=float)
+        mean = np.array([u.expected_reward for u in history])
+        std = np.array([u.expected_reward_std for u in history])
+        ax.fill_between(e, mean - std, mean + std, color="C0", alpha=0.2, lw=0)
+        ax.plot(e, mean, "o-", color="C0", label="your latent reward (GP), ± std of the batch")
+        ax.set_xlim(0, max(e.max() * 1.1, 1))
+        ax.legend(loc="lower right", fontsize=8)
+    else:
+        when = f" after your first {first_batch} answers" if first_batch else " after the first batch"
+        ax.text(0.5, 0.5, "the curve appears" + when, transform=ax.transAxes, ha="center", va="center")
+        ax.set_xlim(0, first_batch or 1)
+    ax.set_ylim(1, 10)
+    ax.set_xlabel("episodes rated before the update, E")
+    ax.set_ylabel("expected latent reward (1-10)")
+    ax.set_title("learning from your feedback")
+
+
+def live_curve_png(
+    history: Sequence, *, first_batch: int | None = None, dpi: int = 80
+) -> bytes:
+    """:func:`plot_live_curve` rendered to PNG bytes (no pyplot: works under any backend, also headless)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 3.2), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    plot_live_curve(history, fig.add_subplot(), first_batch=first_batch)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    return buffer.getvalue()

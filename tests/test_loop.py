@@ -73,7 +73,7 @@ def test_update_records_follow_the_papers_table():
     assert [u.update for u in result.updates] == [1, 2, 3]
     assert len(result.episodes) == 22
     for u in result.updates:
-        assert abs(u.kl - 0.75) < 0.01 * 0.75 or u.kl < 0.75
+        assert u.kl <= 0.75 * 1.01  # the weights spend at most the bound ε
         assert 1.0 <= u.effective_sample_size <= 100
 
 
