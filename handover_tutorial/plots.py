@@ -118,9 +118,13 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
     """Interaction force |F| and its rate during handovers (the paper's force figures), one column per episode.
 
     episodes: label -> :class:`handover_tutorial.sim.record.Episode`. Each plot starts shortly before contact
-    (|F| > 5 N) and ends at the release (``episode.extra["release_time"]``, when known) or after ``window`` s;
-    the rate is taken at 50 Hz like the metrics.
+    (|F| > 5 N) and ends at the release (``episode.extra["release_time"]``, when known) or after ``window`` s.
+    Forces and their rate are drawn from the 50 Hz log the metrics are computed from (the authors' sensor log
+    ran at 50 Hz): a contact transient of a few simulation steps shows as what such a sensor reads, not as a
+    spike that no metric sees.
     """
+    from handover_tutorial.sim.metrics import resample
+
     labels = list(episodes)
     if fig is None:
         fig = plt.figure(figsize=(3.2 * max(len(labels), 1), 5))
@@ -136,9 +140,10 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
         t_end = min(t0 + window, release + 0.05) if release is not None else t0 + window
         keep = (t >= t0) & (t <= t_end)
         ax_f, ax_r = axes[0, k], axes[1, k]
+        t_log, force_log = resample(t[keep], force[keep])
         for axis, name in enumerate("xyz"):
-            ax_f.plot(t[keep] - t0, force[keep, axis], lw=1, label=f"F{name}")
-        ax_f.plot(t[keep] - t0, magnitude[keep], color="k", lw=1.5, label="|F|")
+            ax_f.plot(t_log - t0, force_log[:, axis], lw=1, label=f"F{name}")
+        ax_f.plot(t_log - t0, np.linalg.norm(force_log, axis=1), color="k", lw=1.5, label="|F|")
         ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
         ax_f.set_ylabel("force [N]")
         t_rate, rate = force_rate(t[keep], force[keep])

@@ -7,6 +7,7 @@ from handover_tutorial import params
 from handover_tutorial.sim import run_episode
 from handover_tutorial.sim.episode import CONTACT_STOP
 from handover_tutorial.sim.fidelity import FAILURES
+from handover_tutorial.sim.human import SLOW_DISTANCE
 from handover_tutorial.sim.record import OUTCOMES, Episode
 
 
@@ -50,7 +51,9 @@ def test_the_person_walks_in_along_the_hand_frames_x_at_the_context_speed(episod
         assert contact is not None and contact > 0.1
         before = ep.time < contact - 0.05
         late = before & (ep.time > ep.extra["person"]["start_delay"] + 0.1)
-        vel = np.gradient(ep.human_hand_pos[late], ep.time[late], axis=0)
+        # Walking, not yet braking: the hand is more than the braking distance away from the bottle.
+        walking = late & (ep.bottle_pos[:, 1] - ep.human_hand_pos[:, 1] > SLOW_DISTANCE + 0.02)
+        vel = np.gradient(ep.human_hand_pos[walking], ep.time[walking], axis=0)
         # Walking along world +y, which is the hand frame's -x (the person comes from +x of the hand frame).
         np.testing.assert_allclose(np.median(vel[:, 1]), ep.speed, rtol=0.1)
         assert ep.human_hand_pos[0, 1] < ep.bottle_pos[0, 1] - params.to_si(params.INITIAL_MEAN)["d_max"]
@@ -89,7 +92,9 @@ def test_bad_inputs_raise_value_error_naming_the_value(kwargs, value):
 def test_once_the_wrist_feels_the_person_the_arm_holds_its_ground_and_releases_sooner(seed):
     held = run_episode(speed=0.55, seed=seed)
     dragged = run_episode(speed=0.55, seed=seed, contact_stop=None)
-    felt = np.linalg.norm(held.wrist_force, axis=1) > CONTACT_STOP
+    above = np.linalg.norm(held.wrist_force, axis=1) > CONTACT_STOP
+    # Sustained for 25 ms (5 periods): a contact transient of a step or two is not a felt pull.
+    felt = np.convolve(above, np.ones(5), mode="full")[4:] == 5
     first = int(np.argmax(felt))
     # The stop acts on the low-passed force (15 Hz): within a few periods of the raw force's crossing.
     later = np.searchsorted(held.time, held.time[first] + 0.05)

@@ -9,8 +9,13 @@ N/s that the paper's real trials show.
 The script of one approach, all along world +y (the hand frame's -x):
 
 1. The hand starts just beyond d_max from the bottle's grasp point and moves at the context speed s, aiming
-   (x, z) at the lower half of the bottle with a small personal offset; over the last 12 cm it brakes to 30 %
-   of s, as a reaching hand does before it touches.
+   (x, z) at the lower half of the bottle with a small personal offset. Over the last 12 cm between the hand
+   and the bottle it brakes, as a reaching hand does before it touches: the speed at which it closes in on the
+   bottle falls to 15 % of s, and a bottle that the robot brings towards the hand is met by a hand that slows
+   down by as much (down to standing still: a person does not walk backwards), so the palm lands gently. The
+   distance is the hand's own, not its reference's: at 1 m/s the compliant arm trails its reference by several
+   centimetres, and a person who braked on the reference would strike the bottle (an impact that a 50 Hz
+   sensor reads as more than 1000 N/s).
 2. When the palm touches the bottle, the person freezes their aim and the fingers close (0.3 m/s, pressing
    lightly); once they touch, the grip force ramps up over 0.1-0.2 s.
 3. Half way through that ramp, the person starts to take the weight: an anticipatory lifting force that
@@ -51,10 +56,13 @@ TAKE_SPEED = 0.5
 ARM_REACH = 0.8
 FINGER_SPEED = 0.3  # m/s, how fast the person's fingers close
 TOUCH_FORCE = 2.0  # N, how hard the closing fingers press before the grip builds
-#: Reach-to-grasp: over the last SLOW_DISTANCE before the bottle the hand slows to CONTACT_FRACTION of its
-#: speed (people brake the hand before they touch what they grasp, also in passing).
+#: Reach-to-grasp: over the last SLOW_DISTANCE before the bottle the hand's closing speed on the bottle falls to
+#: CONTACT_FRACTION of s (people brake the hand before they touch what they grasp, also in passing). After the
+#: touch the hand starts its take from that speed.
 SLOW_DISTANCE = 0.12  # m
-CONTACT_FRACTION = 0.3
+CONTACT_FRACTION = 0.15
+#: The person sees the bottle's velocity smoothed over this time (s).
+BOTTLE_WATCH_TIME = 0.05
 ROT_STIFFNESS = 8.0  # Nm/rad, the person's wrist
 ROT_DAMPING = 0.35  # Nm s/rad
 
@@ -130,6 +138,8 @@ class Human:
         self.stiffness = person.arm_stiffness
         self.damping = 2.0 * 0.8 * np.sqrt(person.arm_stiffness * HAND_MASS)
         self.grip = 0.0
+        self._last_grasp_y: float | None = None
+        self._bottle_vy = 0.0  # m/s, the bottle's velocity along the walk as the person sees it
 
     def pose(self) -> tuple[tuple, tuple, tuple, tuple]:
         """Grasp-centre position (m), orientation (x, y, z, w), linear (m/s) and angular (rad/s) velocity."""
@@ -138,18 +148,30 @@ class Human:
         lin, ang = p.getBaseVelocity(self.body, physicsClientId=c)
         return pos, orn, lin, ang
 
-    def reference(self, t: float, bottle_grasp) -> tuple[tuple, tuple]:
+    def reference(self, t: float, bottle_grasp, hand=None) -> tuple[tuple, tuple]:
         """The arm's reference position (x, y, z) in m and velocity (x, y, z) in m/s at time t (s).
 
         bottle_grasp: (3,) m, the point of the bottle the person aims at (used until the first touch).
+        hand: (3,) m, where the hand is now: the person brakes on its distance to the bottle (None: on the
+        reference's distance, for a hand that follows its reference exactly).
         """
         vz = 0.0
         if self.contact_time is None:
             vy = 0.0
+            # The person watches the bottle: its velocity along the walk, smoothed over BOTTLE_WATCH_TIME.
+            if self._last_grasp_y is not None:
+                seen = (float(bottle_grasp[1]) - self._last_grasp_y) / self.world.time_step
+                self._bottle_vy += min(1.0, self.world.time_step / BOTTLE_WATCH_TIME) * (seen - self._bottle_vy)
+            self._last_grasp_y = float(bottle_grasp[1])
             if t > self.person.start_delay:
-                ahead = bottle_grasp[1] - (float(self.start[1]) + self.walk)
+                here = float(self.start[1]) + self.walk if hand is None else float(hand[1])
+                ahead = bottle_grasp[1] - here
                 closeness = min(max(ahead / SLOW_DISTANCE, 0.0), 1.0)
-                vy = self.speed * (CONTACT_FRACTION + (1.0 - CONTACT_FRACTION) * closeness)
+                # Braking: the closing speed on the bottle falls to CONTACT_FRACTION of s; a bottle coming
+                # towards the hand (negative velocity) is met by a hand that slows down by as much, down to
+                # standing still.
+                closing = self.speed * (CONTACT_FRACTION + (1.0 - CONTACT_FRACTION) * closeness)
+                vy = max(0.0, closing + (1.0 - closeness) * min(self._bottle_vy, 0.0))
                 self.walk += vy * self.world.time_step
             walk = self.walk
             # The person corrects their aim at the bottle with a first-order lag (dt / time constant).
@@ -197,7 +219,7 @@ class Human:
         if finger_touch and self.contact_time is not None and self.grip_time is None:
             self.grip_time = t
         pos, orn, lin, ang = self.pose() if pose is None else pose
-        ref, vel_ref = self.reference(t, bottle_grasp)
+        ref, vel_ref = self.reference(t, bottle_grasp, pos)
         load = 0.0
         if self.grip_time is not None:
             since = t - self.grip_time
