@@ -135,3 +135,11 @@ def test_replay_frames_show_the_recorded_motion_and_save_as_a_gif(episodes, tmp_
         assert gif.n_frames == len(frames)
     with pytest.raises(ValueError, match="width = 8"):
         render_frames(ep, width=8, height=48)
+
+
+@pytest.mark.parametrize("speed", [0.7, 1.0])
+def test_a_fast_hand_lands_on_the_bottle_without_an_impact(speed):
+    # A person who braked on the reference of their compliant arm struck the bottle in these episodes, and the
+    # 50 Hz log read 960-1250 N/s. Braking on the hand's own distance keeps them near the real 116-412 N/s.
+    rates = [run_episode(None, speed, seed=seed).metrics.peak_force_rate for seed in range(5, 11)]
+    assert max(rates) < 600.0, rates
