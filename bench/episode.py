@@ -3,7 +3,7 @@
 Runs one episode per context s = 0.1, 0.2, ..., 1.0 m/s and seed 0, 1 (the paper's initial mean; every episode
 has the full scene in contact: grasp, person, release) and reports, side by side in the same run:
 
-- ``real_time_factor``: simulated seconds per wall-clock second (target >= 10 at the 500 Hz physics rate);
+- ``real_time_factor``: simulated seconds per wall-clock second (target >= 10 at the 600 Hz physics rate);
 - ``wall_over_physics``: episode wall time / wall time inside ``stepSimulation`` (target <= 2: the Python
   control law, sensing and bookkeeping cost at most as much as the physics);
 - the same two figures in CPU time of this process, which other work on a shared machine disturbs less;

@@ -1,5 +1,7 @@
 """One simulated handover: every field of the record, the validation of inputs, and reported blow-ups."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,7 @@ from handover_tutorial import params
 from handover_tutorial.sim import run_episode
 from handover_tutorial.sim.episode import CONTACT_STOP
 from handover_tutorial.sim.fidelity import FAILURES
-from handover_tutorial.sim.human import SLOW_DISTANCE
+from handover_tutorial.sim.human import SLOW_DISTANCE, Person
 from handover_tutorial.sim.record import OUTCOMES, Episode
 
 
@@ -143,3 +145,16 @@ def test_a_fast_hand_lands_on_the_bottle_without_an_impact(speed):
     # 50 Hz log read 960-1250 N/s. Braking on the hand's own distance keeps them near the real 116-412 N/s.
     rates = [run_episode(None, speed, seed=seed).metrics.peak_force_rate for seed in range(5, 11)]
     assert max(rates) < 600.0, rates
+
+
+def test_a_person_who_aims_off_centre_still_takes_the_bottle_with_a_firm_grasp():
+    # Aimed 6 mm off the bottle's axis, away from the robot: pinched between thumb and fingers only, the
+    # bottle pivots in the person's hand and tips out under their own pull, and the handover never ends.
+    # Wrapped by the closing hand, it comes along.
+    firm, pinched = [], []
+    for seed in (6, 11, 12):
+        person = dataclasses.replace(Person.draw(np.random.default_rng(seed)), lateral_offset=0.006)
+        firm.append(run_episode(None, 0.55, seed=seed, person=person).outcome)
+        pinched.append(run_episode(None, 0.55, seed=seed, person=person, firm_grasp=False).outcome)
+    assert firm == ["success"] * 3
+    assert pinched.count("no_release") >= 2, pinched

@@ -90,6 +90,7 @@ def run_episode(
     time_step: float = TIME_STEP,
     person: Person | None = None,
     contact_stop: float | None = CONTACT_STOP,
+    firm_grasp: bool = True,
 ) -> Episode:
     """Simulate one handover and return its record.
 
@@ -106,6 +107,8 @@ def run_episode(
         still decides the tracker noise), e.g. to show what a weak grip does.
     contact_stop: the wrist force in N at which the reference stops following the person (None: the
         generator extrapolates on for its full horizon, dragged along by the pull).
+    firm_grasp: the person wraps the bottle once their hand has closed (see :mod:`.human`); False: they only
+        pinch it between thumb and fingers, about which it can pivot and tip out (chapter 4's drop).
     Returns an :class:`~handover_tutorial.sim.record.Episode` with all time series (T samples at 200 Hz, time
     0 when the person starts walking, after a 0.2 s settling of the static hold) and its metrics, computed on
     the record up to the release. ``extra`` holds: ``release_time``, ``contact_time`` (the person's palm
@@ -145,11 +148,13 @@ def run_episode(
             int(record_every),
             float(patience),
             None if contact_stop is None else float(contact_stop),
+            bool(firm_grasp),
         )
 
 
 def _simulate(
-    world: World, omega, si, speed, seed, person, tracker_rng, max_time, record_every, patience, contact_stop
+    world: World, omega, si, speed, seed, person, tracker_rng, max_time, record_every, patience, contact_stop,
+    firm_grasp,
 ):
     dt = world.time_step
     law = FingerLaw.calibrated(si["finger_slope"], weight=BOTTLE_WEIGHT)
@@ -175,7 +180,10 @@ def _simulate(
     grasp_offset = np.array([0.0, 0.0, GRASP_BELOW_CENTRE])
     bottle_pos, _ = scene.bottle_pose()
     start_distance = si["d_max"] + START_MARGIN
-    human = Human(world, speed, bottle_pos - grasp_offset, start_distance, person, BOTTLE_MASS)
+    human = Human(
+        world, speed, bottle_pos - grasp_offset, start_distance, person, BOTTLE_MASS,
+        scene.bottle if firm_grasp else None,
+    )
     scene.human = human
     tracker = HandTracker(rate_hz=30.0, noise_std=TRACKER_NOISE, rng=tracker_rng, start_time=0.0)
     generator = TrajectoryGenerator(

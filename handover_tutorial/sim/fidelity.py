@@ -25,8 +25,10 @@ REAL_RANGES: dict[str, tuple[float, float, float | None]] = {
 FAILURES: dict[str, dict] = {
     # "low translational stiffness and a stiff finger control, resulting in the robot not releasing the
     # object": the arm follows the person's pull instead of resisting it, so the pull never opens the fingers.
+    # (Below the safe bounds: at the lowest safe stiffnesses, 50/100/50 N/m, a person who holds the bottle
+    # firmly still gets it, in about 1.2 s.)
     "no_release": {
-        "params": {"stiffness_x": 50.0, "stiffness_y": 100.0, "stiffness_z": 50.0, "finger_slope": 7.0},
+        "params": {"stiffness_x": 30.0, "stiffness_y": 60.0, "stiffness_z": 30.0, "finger_slope": 7.0},
         "speed": 0.3,
         "seeds": (0, 1, 2),
         "run": {},
@@ -34,20 +36,21 @@ FAILURES: dict[str, dict] = {
     },
     # The same setting with a faster person: released, but late ("lasted for 1 to 2 seconds").
     "late_release": {
-        "params": {"stiffness_x": 50.0, "stiffness_y": 100.0, "stiffness_z": 50.0, "finger_slope": 7.0},
-        "speed": 0.5,
+        "params": {"stiffness_x": 30.0, "stiffness_y": 60.0, "stiffness_z": 30.0, "finger_slope": 7.0},
+        "speed": 0.6,
         "seeds": (0, 1),
         "run": {},
         "expect": "success with a handover time of 1-2 s",
     },
-    # Slope 0 holds with the minimal grip. With a very compliant wrist the bottle turns away when the
-    # person's palm meets it, their fingers close beside it, and the minimal grip lets it slide out: dropped.
-    # The initial slope (2.5) keeps a firm grip until the person carries the load, and drops none of them.
+    # Slope 0 holds with the minimal grip. A person who only pinches the bottle between thumb and fingers
+    # (no firm grasp) meets a very compliant wrist: the bottle turns away when the palm meets it, pivots in
+    # the pinch, and the minimal grip lets it slide out: dropped. The initial slope (2.5) keeps a firm grip
+    # until the person carries the load, and drops none of them.
     "drop": {
         "params": {"finger_slope": 0.0, "stiffness_rot": 0.5},
         "speed": 0.2,
         "seeds": (0, 1, 2, 3, 4, 5),
-        "run": {},
+        "run": {"firm_grasp": False},
         "expect": "drop in at least a third of the episodes; none with finger_slope 2.5",
     },
     # Not a failure of the paper but of the physics: a 20 ms control period with very stiff gains.

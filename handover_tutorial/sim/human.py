@@ -17,7 +17,12 @@ The script of one approach, all along world +y (the hand frame's -x):
    centimetres, and a person who braked on the reference would strike the bottle (an impact that a 50 Hz
    sensor reads as more than 1000 N/s).
 2. When the palm touches the bottle, the person freezes their aim and the fingers close (0.3 m/s, pressing
-   lightly); once they touch, the grip force ramps up over 0.1-0.2 s.
+   lightly); once they touch, the grip force ramps up over 0.1-0.2 s. Half way through that ramp the hand
+   has wrapped the bottle (a power grasp): from then on it holds the bottle in a fixed constraint that slips
+   once the pull on it exceeds what friction on both sides of the hand carries. Without it the box hand
+   pinches the bottle on one axis only; the bottle then pivots between thumb and fingers, tips under the
+   person's own pull, and a person who aimed a few millimetres off its axis lost it (6-9 % of the initial
+   policy's episodes; ``run_episode(..., firm_grasp=False)`` still shows it).
 3. Half way through that ramp, the person starts to take the weight: an anticipatory lifting force that
    ramps to the bottle's weight over 0.2 s, and a lift of the reference by 6 cm over 0.35 s.
 4. The hand moves on along +y at s (at least 0.5 m/s once grasped, and at most 0.8 m past the point of
@@ -63,6 +68,12 @@ SLOW_DISTANCE = 0.12  # m
 CONTACT_FRACTION = 0.15
 #: The person sees the bottle's velocity smoothed over this time (s).
 BOTTLE_WATCH_TIME = 0.05
+#: A closing human hand wraps the bottle (a power grasp): from HOLD_AFTER of the grip's ramp on, the hand holds
+#: it without pivoting or sliding (a fixed constraint) until the pull on it exceeds what friction on both sides
+#: of the hand can carry, 2·GRASP_FRICTION·grip. Two box fingers alone pinch it on one axis, about which the
+#: bottle pivots and tips out of the hand under the person's own pull.
+HOLD_AFTER = 0.5
+GRASP_FRICTION = 1.0  # skin on the bottle
 ROT_STIFFNESS = 8.0  # Nm/rad, the person's wrist
 ROT_DAMPING = 0.35  # Nm s/rad
 
@@ -112,8 +123,11 @@ class Human:
         start_distance: float,
         person: Person,
         bottle_mass: float,
+        bottle_body: int | None = None,
     ):
         self.world = world
+        self.bottle_body = bottle_body
+        self.hold: int | None = None  # the firm grasp (a PyBullet constraint), once the person has closed the hand
         self.speed = float(speed)
         self.person = person
         self.bottle_mass = float(bottle_mass)
@@ -147,6 +161,18 @@ class Human:
         pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
         lin, ang = p.getBaseVelocity(self.body, physicsClientId=c)
         return pos, orn, lin, ang
+
+    def _hold_bottle(self) -> int:
+        """Close the hand around the bottle where it is now: a fixed constraint at the current relative pose."""
+        c = self.world.client
+        hand_pos, hand_orn = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        bottle_pos, bottle_orn = p.getBasePositionAndOrientation(self.bottle_body, physicsClientId=c)
+        inv_pos, inv_orn = p.invertTransform(hand_pos, hand_orn)
+        rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, bottle_pos, bottle_orn)
+        return p.createConstraint(
+            self.body, -1, self.bottle_body, -1, p.JOINT_FIXED, (0, 0, 0), rel_pos, (0, 0, 0), rel_orn,
+            (0, 0, 0, 1), physicsClientId=c,
+        )
 
     def reference(self, t: float, bottle_grasp, hand=None) -> tuple[tuple, tuple]:
         """The arm's reference position (x, y, z) in m and velocity (x, y, z) in m/s at time t (s).
@@ -226,6 +252,12 @@ class Human:
             ramp = smoothstep(since / self.person.close_time)
             self.grip = TOUCH_FORCE + (self.person.grip_force - TOUCH_FORCE) * ramp
             load = self.bottle_mass * GRAVITY * smoothstep((since - 0.5 * self.person.close_time) / LOAD_TIME)
+            if self.bottle_body is not None:
+                if self.hold is None and since >= HOLD_AFTER * self.person.close_time:
+                    self.hold = self._hold_bottle()
+                if self.hold is not None:
+                    # What the closed hand can carry before the bottle slips in it: friction on both sides.
+                    p.changeConstraint(self.hold, maxForce=2.0 * GRASP_FRICTION * self.grip, physicsClientId=c)
         elif self.contact_time is not None:
             self.grip = TOUCH_FORCE
         k, d = self.stiffness, self.damping

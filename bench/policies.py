@@ -1,0 +1,91 @@
+"""How good a policy can get in this simulator, by the simulated rater's true quality (chapters 5 and 8).
+
+The learning curve of ``make run`` says how far learning got; this says how far it could get. It runs fixed
+parameter vectors (no exploration noise) over the contexts s = 0.1, 0.28, ..., 1.0 m/s with the same seeds for
+every vector, side by side in one run, and prints their mean true quality (1-10) overall and per speed:
+
+- the paper's initial mean, and the initial policy itself (its samples, with the exploration noise the first
+  40 episodes of a trial carry);
+- the initial mean with a gentler finger law (slope 1 and 0.5 counts/N), and slope 1 with a stiffer wrist;
+- the paper's learned mean (Sec. 4.2; x and z at 175 N/m).
+
+Writes bench/results/policies.json. Run: ``.venv/bin/python bench/policies.py [--seeds N] [--workers W]``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+
+import numpy as np  # noqa: E402
+from results_file import write_results  # noqa: E402
+
+from handover_tutorial import params as P  # noqa: E402
+from handover_tutorial.feedback.rater import true_quality  # noqa: E402
+from handover_tutorial.learn.policy import LinearGaussianPolicy  # noqa: E402
+
+SPEEDS = (0.1, 0.28, 0.46, 0.64, 0.82, 1.0)
+
+
+def candidates() -> dict[str, np.ndarray | None]:
+    """Name -> ω in the paper's units (None: draw from the initial policy)."""
+    return {
+        "initial mean": P.INITIAL_MEAN,
+        "initial policy (sampled)": None,
+        "slope 1.0": P.as_array(finger_slope=1.0),
+        "slope 0.5": P.as_array(finger_slope=0.5),
+        "slope 1.0, rotational stiffness 4": P.as_array(finger_slope=1.0, stiffness_rot=4.0),
+        "paper's learned mean": P.as_array(P.PAPER_LEARNED_MEAN),
+    }
+
+
+def _episode(job) -> tuple[float, str]:
+    omega, speed, seed = job
+    from handover_tutorial.sim.episode import run_episode
+
+    metrics = run_episode(omega, speed, seed=seed).metrics
+    return true_quality(metrics, speed), metrics.outcome
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=12, help="episodes per speed and vector (default 12)")
+    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    args = parser.parse_args()
+    if args.seeds < 1 or args.workers < 1:
+        parser.error(f"--seeds = {args.seeds} and --workers = {args.workers} must be >= 1")
+    rng = np.random.default_rng(0)
+    policy = LinearGaussianPolicy.initial()
+    figures = {"speeds": list(SPEEDS), "seeds_per_speed": args.seeds, "policies": {}}
+    with ProcessPoolExecutor(args.workers) as pool:
+        for name, omega in candidates().items():
+            jobs = []
+            for speed in SPEEDS:
+                for k in range(args.seeds):
+                    w = policy.sample(np.array([[speed]]), rng)[0] if omega is None else omega
+                    jobs.append((w, speed, 1000 + k))
+            results = list(pool.map(_episode, jobs, chunksize=4))
+            q = np.array([r[0] for r in results]).reshape(len(SPEEDS), args.seeds)
+            failures = sum(r[1] != "success" for r in results)
+            figures["policies"][name] = {
+                "mean_true_quality": float(q.mean()),
+                "by_speed": [float(v) for v in q.mean(axis=1)],
+                "failures": int(failures),
+                "episodes": len(results),
+            }
+            print(f"{name:<36} {q.mean():5.2f}   by speed {np.array2string(q.mean(axis=1), precision=2)}"
+                  f"   failures {failures}/{len(results)}", flush=True)
+    base = figures["policies"]["initial mean"]["mean_true_quality"]
+    for entry in figures["policies"].values():
+        entry["minus_initial_mean"] = entry["mean_true_quality"] - base
+    write_results("policies", figures)
+    return figures
+
+
+if __name__ == "__main__":
+    main()
