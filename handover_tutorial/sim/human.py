@@ -112,7 +112,8 @@ class Human:
     """The person's hand in a world.
 
     speed: the context s in m/s; bottle_grasp: (3,) m, where the person means to grasp (the bottle's lower
-    half at the start); start_distance: m along -y from there; bottle_mass: kg (for the anticipatory lift).
+    half at the start); start_distance: m along -y from there; bottle_mass: kg (for the anticipatory lift);
+    bottle_body: the bottle's PyBullet body, which the closed hand holds firmly (None: the hand only pinches it).
     """
 
     def __init__(
