@@ -175,12 +175,11 @@ class Human:
             (0, 0, 0, 1), physicsClientId=c,
         )
 
-    def reference(self, t: float, bottle_grasp, hand=None) -> tuple[tuple, tuple]:
+    def reference(self, t: float, bottle_grasp, hand) -> tuple[tuple, tuple]:
         """The arm's reference position (x, y, z) in m and velocity (x, y, z) in m/s at time t (s).
 
         bottle_grasp: (3,) m, the point of the bottle the person aims at (used until the first touch).
-        hand: (3,) m, where the hand is now: the person brakes on its distance to the bottle (None: on the
-        reference's distance, for a hand that follows its reference exactly).
+        hand: (3,) m, where the hand is now: the person brakes on its distance to the bottle.
         """
         vz = 0.0
         if self.contact_time is None:
@@ -191,8 +190,7 @@ class Human:
                 self._bottle_vy += min(1.0, self.world.time_step / BOTTLE_WATCH_TIME) * (seen - self._bottle_vy)
             self._last_grasp_y = float(bottle_grasp[1])
             if t > self.person.start_delay:
-                here = float(self.start[1]) + self.walk if hand is None else float(hand[1])
-                ahead = bottle_grasp[1] - here
+                ahead = bottle_grasp[1] - float(hand[1])
                 closeness = min(max(ahead / SLOW_DISTANCE, 0.0), 1.0)
                 # Braking: the closing speed on the bottle falls to CONTACT_FRACTION of s; a bottle coming
                 # towards the hand (negative velocity) is met by a hand that slows down by as much, down to
