@@ -60,6 +60,23 @@ def test_triangle_pulse_has_its_peak_force_time_to_peak_and_rise_rate():
     assert m.handover_time == pytest.approx(0.9 - contact, abs=BIN)
 
 
+def test_a_blip_above_five_newtons_before_the_touch_does_not_start_the_clock():
+    # The arm's own motion can read a few newtons before the person touches the bottle (the payload's
+    # inertia, the hand tilting under it). A 60 ms bump to 7 N that falls back to 2 N is not the contact.
+    def with_blip(t):
+        bump = 7.0 if 0.10 <= t < 0.16 else 2.0
+        return max(bump, triangle(t))
+
+    time, force, torque = signal(with_blip)
+    m = compute_metrics(time, force, torque, 0.9, "success")
+    contact = 0.3 + 5.0 / 100.0  # where the triangle itself crosses 5 N
+    assert m.handover_time == pytest.approx(0.9 - contact, abs=BIN)
+    assert m.time_to_peak_force == pytest.approx(0.4 - 5.0 / 100.0, abs=2 * BIN)
+    # A signal that never falls back below 5 N before its peak is timed from its first crossing.
+    early = compute_metrics(*signal(lambda t: max(6.0 if t >= 0.1 else 0.0, triangle(t))), 0.9, "success")
+    assert early.handover_time == pytest.approx(0.8, abs=BIN)
+
+
 def test_metrics_do_not_depend_on_the_simulation_rate():
     fast = compute_metrics(*signal(triangle, rate=1000.0), 0.9, "success")
     slow = compute_metrics(*signal(triangle, rate=240.0), 0.9, "success")

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from handover_tutorial.feedback.rater import RaterTaste, SimulatedRater, true_quality
 from handover_tutorial.feedback.records import Preference, Rating, Same
+from handover_tutorial.params import PAPER_INITIAL_REWARD
 from handover_tutorial.sim.record import Metrics
 
 
@@ -39,7 +40,7 @@ def test_failures_score_between_1_and_2_whatever_the_numbers(outcome, speed):
 def test_median_real_trial_scores_well_and_an_excellent_one_better():
     # The taste is calibrated on the simulator's initial policy (about 6.8, bench/rater_calibration.py); the
     # authors' median real trial, which includes learned policies, is better than that.
-    assert 7.0 <= true_quality(TYPICAL, MID_SPEED) <= 9.0  # above the initial policy's 6.8
+    assert PAPER_INITIAL_REWARD < true_quality(TYPICAL, MID_SPEED) <= 9.0  # above the initial policy's 6.8
     assert true_quality(EXCELLENT, MID_SPEED) > true_quality(TYPICAL, MID_SPEED) + 0.5
     assert true_quality(EXCELLENT, 0.1) >= 9.0
 

@@ -8,7 +8,10 @@ average is then exactly its value at that time, so no bin-width delay enters the
 
 From the 50 Hz series:
 
-- contact start: the first bin with |F| > contact_threshold;
+- contact start: the first bin of the stretch of bins with |F| > contact_threshold that holds the force peak
+  (the contact itself). A reading above the threshold that falls back below it before the peak is the arm's
+  own motion (the payload's inertia, the hand tilting under the bottle), not the person's touch: counting it
+  would add the gap between that blip and the touch to the handover time;
 - handover time: release time − contact start;
 - peak force and peak torque: the largest |F| and |τ| over the whole record;
 - peak force rate (the paper's "jerk"): the largest rise of |F| per second between consecutive bins; the fall
@@ -105,12 +108,12 @@ def compute_metrics(
     rates = np.diff(force_mag) / np.diff(bin_times)
     peak_force_rate = max(0.0, float(rates.max())) if rates.size else math.nan
 
-    contact = np.flatnonzero(force_mag > contact_threshold)
     nan = math.nan
-    if contact.size == 0:
+    start = _contact_start_bin(force_mag, peak, contact_threshold)
+    if start is None:
         contact_start, time_to_peak = nan, nan
     else:
-        contact_start = float(bin_times[contact[0]])
+        contact_start = float(bin_times[start])
         time_to_peak = float(bin_times[peak]) - contact_start
     released = release_time is not None and not math.isnan(release_time)
     if not released or math.isnan(contact_start) or release_time < contact_start:
@@ -126,6 +129,14 @@ def compute_metrics(
         time_to_peak_force=time_to_peak,
         outcome=outcome,
     )
+
+
+def _contact_start_bin(force_mag: np.ndarray, peak: int, threshold: float) -> int | None:
+    """Index of the first bin of the run above ``threshold`` that contains bin ``peak``, or None."""
+    if not force_mag[peak] > threshold:
+        return None
+    below = np.flatnonzero(force_mag[:peak] <= threshold)
+    return int(below[-1]) + 1 if below.size else 0
 
 
 def _check_time(time) -> np.ndarray:
