@@ -6,7 +6,8 @@ every vector, side by side in one run, and prints their mean true quality (1-10)
 
 - the paper's initial mean, and the initial policy itself (its samples, with the exploration noise the first
   40 episodes of a trial carry);
-- the initial mean with a gentler finger law (slope 1 and 0.5 counts/N), and slope 1 with a stiffer wrist;
+- the initial mean with a gentler finger law (slope 1 and 0.5 counts/N), and slope 1 or 0 with a stiffer
+  wrist (slope 0, the minimal grip, shows how the best slope changes with the hand speed);
 - the paper's learned mean (Sec. 4.2; x and z at 175 N/m).
 
 Writes bench/results/policies.json. Run: ``.venv/bin/python bench/policies.py [--seeds N] [--workers W]``.
@@ -40,6 +41,7 @@ def candidates() -> dict[str, np.ndarray | None]:
         "slope 1.0": P.as_array(finger_slope=1.0),
         "slope 0.5": P.as_array(finger_slope=0.5),
         "slope 1.0, rotational stiffness 4": P.as_array(finger_slope=1.0, stiffness_rot=4.0),
+        "slope 0, rotational stiffness 4": P.as_array(finger_slope=0.0, stiffness_rot=4.0),
         "paper's learned mean": P.as_array(P.PAPER_LEARNED_MEAN),
     }
 
