@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 
 from handover_tutorial import __version__
 from handover_tutorial import params as P
+from handover_tutorial.feedback.rater import RATER_KINDS
 
 EXIT_USAGE = 2
 
@@ -35,6 +37,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{value} must be a finite number > 0")
     return value
 
 
@@ -88,6 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--batch", type=_positive_int, default=10, help="episodes L before each later update (10)")
     learn.add_argument("--samples", type=_positive_int, default=500,
                        help="artificial samples Q per C-REPS update (the paper's 500)")
+    learn.add_argument("--epsilon", type=_positive_float, default=0.75,
+                       help="the KL bound of each C-REPS update in nats (the paper's 0.75)")
+    learn.add_argument("--rater", choices=RATER_KINDS, default="noisy",
+                       help="noisy: the simulated person (ratings and preferences, the paper's kind of feedback); "
+                            "exact: every episode rated with its true quality (default noisy)")
     learn.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     return parser
 

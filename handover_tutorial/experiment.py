@@ -3,6 +3,11 @@
 Chapter 8 ("Learning the handover") runs it; ``python -m handover_tutorial learn`` (``make run``) runs it with the
 paper's settings (Sec. 4.1): L = 40 episodes before the first update and 10 before each later one, Q = 500
 artificial samples, ε = 0.75, H updates, 5 independent trials.
+
+Two raters are available (``rater=``): ``"noisy"``, the simulated person of chapter 5 (absolute ratings mostly for
+very good or very bad handovers, otherwise a noisy preference against the previous one), and ``"exact"``, who
+rates every episode with its true quality rounded to the 1-10 scale. The exact rater is not in the paper: running
+both shows how much the noise of human feedback costs, apart from what the learner itself can reach.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import numpy as np
 
 from handover_tutorial import params as P
 from handover_tutorial.feedback.log import FeedbackLog
-from handover_tutorial.feedback.rater import SimulatedRater
+from handover_tutorial.feedback.rater import RATER_KINDS, SimulatedRater
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD  # printed beside ours
@@ -72,10 +77,14 @@ def one_trial(
     out_dir: str | None = None,
     runner=simulate,
     progress_queue=None,
+    rater: str = "noisy",
 ) -> TrialResult:
-    """One learning trial with the simulated rater (its seed derived from the trial's). Writes the trial's
-    feedback log to ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given."""
-    rater = SimulatedRater(seed=seed + 7919)
+    """One learning trial with the simulated rater (its seed derived from the trial's).
+
+    rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. Writes the trial's feedback log to
+    ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given.
+    """
+    rater = SimulatedRater.of_kind(rater, seed + 7919)
     log = None
     if out_dir is not None:
         path = pathlib.Path(out_dir) / f"feedback_seed{seed}.jsonl"
@@ -112,24 +121,30 @@ def run_experiment(
     out_dir: str | None = None,
     runner=simulate,
     progress_queue=None,
+    rater: str = "noisy",
 ) -> dict:
     """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
 
     executor: any concurrent.futures.Executor (a process pool, or a cluster's) to run the trials in parallel.
     runner(episode_id, context, omega, seed) -> {"speed", "metrics"}: the simulated handover by default.
+    rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`.
     """
+    if rater not in RATER_KINDS:  # fail before any trial starts
+        raise ValueError(f"rater = {rater!r} is not one of {', '.join(RATER_KINDS)}")
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
-    trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue)
+    trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue,
+                    rater=rater)
     results = run_trials(trial, [seed + k for k in range(n_trials)], executor)
-    return summarize(results, settings)
+    return summarize(results, settings, rater)
 
 
 def _policy_arrays(policy: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(policy["a"], dtype=float), np.asarray(policy["A"], dtype=float).reshape(P.DIM, -1)
 
 
-def summarize(results: list[TrialResult], settings: LoopSettings) -> dict:
-    """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale)."""
+def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "noisy") -> dict:
+    """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale); ``rater`` names
+    the simulated rater that gave the feedback."""
     curves = []
     for r in results:
         curves.append({
@@ -152,6 +167,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings) -> dict:
         "settings": {
             "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
             "batch": settings.batch, "artificial_samples": settings.n_artificial, "epsilon": settings.epsilon,
+            "rater": rater,
         },
         "parameter_names": list(P.NAMES),
         "parameter_units": [p.unit for p in P.PARAMETERS],
@@ -190,7 +206,13 @@ def _mean_or_none(values):
 
 def format_table(summary: dict) -> str:
     """Ours beside the paper's, as plain text."""
-    lines = [
+    settings = summary["settings"]
+    notes = []
+    if settings.get("rater", "noisy") != "noisy":
+        notes.append(f"rater: {settings['rater']} (every episode rated with its true quality, not the paper's)")
+    if settings["epsilon"] != LoopSettings.epsilon:
+        notes.append(f"epsilon = {settings['epsilon']:g} (the paper's: {LoopSettings.epsilon:g})")
+    lines = notes + [
         f"{'':<26}{'ours':>10}{'paper':>10}",
         f"{'expected latent reward':<26}{'':>10}{'':>10}",
         f"{'  initial policy':<26}{summary['initial_reward']:>10.2f}{summary['paper']['initial_reward']:>10.1f}",
@@ -241,13 +263,13 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         print(f"error: cannot create the output folder {out}: {error.strerror or error}", file=sys.stderr)
         return 2
     settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
-                            n_artificial=args.samples)
+                            n_artificial=args.samples, epsilon=args.epsilon)
     per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1)
     seeds = [args.seed + k for k in range(args.trials)]
     context = multiprocessing.get_context("spawn")
     with context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor:
         queue = manager.Queue()
-        trial = partial(one_trial, settings=settings, out_dir=str(out), progress_queue=queue)
+        trial = partial(one_trial, settings=settings, out_dir=str(out), progress_queue=queue, rater=args.rater)
         futures = [executor.submit(trial, s) for s in seeds]
         done: dict[int, int] = {}
         with tqdm(total=per_trial * len(seeds), unit="episode", desc="learning", disable=args.no_progress,
@@ -260,7 +282,7 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
                 bar.update(n - done.get(trial_seed, 0))
                 done[trial_seed] = n
         results = [f.result() for f in futures]
-    summary = summarize(results, settings)
+    summary = summarize(results, settings, args.rater)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     from handover_tutorial import plots
 

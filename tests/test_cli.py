@@ -86,3 +86,14 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
 def test_learn_refuses_bad_numbers():
     result = run_cli("learn", "--trials", "0")
     assert result.returncode == 2 and "at least 1" in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--epsilon", "0"], "0.0 must be a finite number > 0"),
+    (["--epsilon", "nan"], "nan must be a finite number > 0"),
+    (["--epsilon", "big"], "'big' is not a number"),
+    (["--rater", "perfect"], "invalid choice: 'perfect'"),
+])
+def test_learn_refuses_a_bad_epsilon_or_rater(args, message):
+    result = run_cli("learn", *args)
+    assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr

@@ -79,6 +79,24 @@ def test_learning_improves_the_synthetic_handover():
     assert summary["learned_mean"][y] + 0.5 * summary["learned_A"][y] > P.INITIAL_MEAN[y]
 
 
+def test_the_exact_rater_and_epsilon_reach_the_trial_and_the_summary(tmp_path):
+    settings = LoopSettings(n_updates=2, first_batch=12, batch=6, n_artificial=150, gp_restarts=1, epsilon=1.5)
+    summary = run_experiment(1, 2, seed=3, settings=settings, runner=synthetic_handover, rater="exact",
+                             out_dir=str(tmp_path))
+    assert summary["settings"]["rater"] == "exact" and summary["settings"]["epsilon"] == 1.5
+    assert all(abs(kl - 1.5) < 0.015 for kl in summary["trials"][0]["kl"])  # the bound is active
+    log = FeedbackLog(tmp_path / "feedback_seed3.jsonl", create=False)
+    truth = {e.episode_id: e.extra["true_quality"] for e in log.episodes}
+    assert len(log.feedback) == len(truth) == 18  # one rating per episode, no preferences
+    for record in log.feedback:
+        assert record.value == int(np.clip(np.rint(truth[record.episode_id]), 1, 10))
+    table = format_table(summary)
+    assert "rater: exact" in table and "epsilon = 1.5 (the paper's: 0.75)" in table
+    assert "rater:" not in format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))
+    with pytest.raises(ValueError, match="rater = 'perfect'"):
+        run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, rater="perfect")
+
+
 def test_figures_are_written(tmp_path):
     from handover_tutorial import plots
 

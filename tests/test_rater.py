@@ -237,3 +237,18 @@ def test_same_seed_same_feedback_different_seed_different_feedback():
     assert run(123) == run(123)
     assert run(123) != run(124)
     assert run(np.random.default_rng(5)) == run(np.random.default_rng(5))
+
+
+def test_the_exact_rater_rates_every_episode_with_its_rounded_true_quality():
+    exact = SimulatedRater.of_kind("exact", 4)
+    eps = _population(300, seed=8)
+    previous = None
+    for i, (m, s) in enumerate(eps):
+        (record,) = exact.feedback(i, m, s, previous=previous)
+        assert isinstance(record, Rating), record
+        assert record.value == int(np.clip(np.rint(true_quality(m, s)), 1, 10))
+        previous = (i, m, s)
+    noisy = SimulatedRater.of_kind("noisy", 4)
+    assert (noisy.sigma_rating, noisy.absolute_low, noisy.absolute_high) == (0.7, 3.0, 8.0)  # the defaults
+    with pytest.raises(ValueError, match="'perfect' is not one of noisy, exact"):
+        SimulatedRater.of_kind("perfect", 4)

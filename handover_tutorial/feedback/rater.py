@@ -160,6 +160,11 @@ def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = R
     return float(1.0 + 9.0 * math.exp(-taste.sensitivity * penalty))
 
 
+#: The kinds of simulated rater the experiment offers: the paper's kind of feedback ("noisy", the defaults of
+#: :class:`SimulatedRater`) and a rater who rates every episode with its true quality ("exact", not in the paper).
+RATER_KINDS = ("noisy", "exact")
+
+
 class SimulatedRater:
     """A simulated person: gives an absolute rating or a preference after each episode.
 
@@ -208,6 +213,16 @@ class SimulatedRater:
         self.absolute_high = float(absolute_high)
         self.p_absolute_mid = float(p_absolute_mid)
         self.same_threshold = float(same_threshold)
+
+    @classmethod
+    def of_kind(cls, kind: str, seed: int | np.random.Generator, taste: RaterTaste = RaterTaste()) -> SimulatedRater:
+        """A rater of one of :data:`RATER_KINDS`: ``"noisy"`` has the defaults; ``"exact"`` gives every episode an
+        absolute rating, its true quality rounded to the 1-10 scale (every quality is "extreme" for it)."""
+        if kind == "noisy":
+            return cls(seed, taste)
+        if kind == "exact":
+            return cls(seed, taste, sigma_rating=0.0, absolute_low=10.0, absolute_high=10.0)
+        raise ValueError(f"rater kind {kind!r} is not one of {', '.join(RATER_KINDS)}")
 
     def true_quality(self, metrics: Mapping | Metrics, speed: float) -> float:
         """The hidden quality in [1, 10] under this rater's taste (see :func:`true_quality`)."""
