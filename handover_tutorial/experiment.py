@@ -27,7 +27,7 @@ import numpy as np
 
 from handover_tutorial import params as P
 from handover_tutorial.feedback.log import FeedbackLog
-from handover_tutorial.feedback.rater import RATER_KINDS, SimulatedRater
+from handover_tutorial.feedback.rater import SimulatedRater
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD  # printed beside ours
@@ -129,8 +129,7 @@ def run_experiment(
     runner(episode_id, context, omega, seed) -> {"speed", "metrics"}: the simulated handover by default.
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`.
     """
-    if rater not in RATER_KINDS:  # fail before any trial starts
-        raise ValueError(f"rater = {rater!r} is not one of {', '.join(RATER_KINDS)}")
+    SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
     trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue,
                     rater=rater)

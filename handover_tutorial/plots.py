@@ -103,27 +103,25 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
 
 
 def force_rate(time: np.ndarray, force: np.ndarray, sample_rate: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
-    """d|F|/dt of a (T, 3) force series on time (T,), in N/s, the way the authors measured it: |F| averaged in
-    bins of 1/sample_rate s (their sensor log ran at 50 Hz), then differenced. Returns (times (B,), rates (B,))."""
-    from handover_tutorial.sim.metrics import resample
+    """d|F|/dt of a (T, 3) force series on time (T,), in N/s, the way the metrics measure it: the force averaged
+    in bins of 1/sample_rate s (the authors' sensor log ran at 50 Hz), then |F| differenced between bins.
+    Returns (times (B-1,), rates (B-1,)), each rate stamped midway between its two bins."""
+    from handover_tutorial.sim.metrics import resample, rise_rates
 
-    magnitude = np.linalg.norm(np.asarray(force, dtype=float), axis=1)
-    t, m = resample(np.asarray(time, dtype=float), magnitude, sample_rate)
-    if len(m) < 2:
-        return t, np.zeros_like(m)
-    return t, np.gradient(m, t)
+    t, f = resample(np.asarray(time, dtype=float), np.asarray(force, dtype=float), sample_rate)
+    return rise_rates(t, np.linalg.norm(f, axis=1))
 
 
 def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float = 2.0):
     """Interaction force |F| and its rate during handovers (the paper's force figures), one column per episode.
 
     episodes: label -> :class:`handover_tutorial.sim.record.Episode`. Each plot starts shortly before contact
-    (|F| > 5 N) and ends at the release (``episode.extra["release_time"]``, when known) or after ``window`` s.
-    Forces and their rate are drawn from the 50 Hz log the metrics are computed from (the authors' sensor log
-    ran at 50 Hz): a contact transient of a few simulation steps shows as what such a sensor reads, not as a
-    spike that no metric sees.
+    and ends at the release (``episode.extra["release_time"]``, when known) or after ``window`` s. Forces,
+    their rate and the contact are taken from the 50 Hz log exactly as the metrics take them
+    (:mod:`handover_tutorial.sim.metrics`): a contact transient of a few simulation steps shows as what such a
+    sensor reads, and the rate panel's peak is the episode's peak force rate.
     """
-    from handover_tutorial.sim.metrics import resample
+    from handover_tutorial.sim.metrics import contact_start_bin, resample, rise_rates
 
     labels = list(episodes)
     if fig is None:
@@ -131,22 +129,22 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
     axes = fig.subplots(2, max(len(labels), 1), squeeze=False)
     for k, label in enumerate(labels):
         ep = episodes[label]
-        t = np.asarray(ep.time)
-        force = np.asarray(ep.wrist_force)
-        magnitude = np.linalg.norm(force, axis=1)
-        contact = np.flatnonzero(magnitude > 5.0)
-        t0 = t[contact[0]] - 0.1 if len(contact) else t[0]
+        t_log, force_log = resample(np.asarray(ep.time), np.asarray(ep.wrist_force))
+        magnitude = np.linalg.norm(force_log, axis=1)
         release = getattr(ep, "extra", {}).get("release_time")
+        # The metrics see the record up to the release: so does the contact's peak here.
+        until = np.searchsorted(t_log, release, side="right") if release is not None else len(t_log)
+        start = contact_start_bin(magnitude[:until], int(np.argmax(magnitude[:until]))) if until else None
+        t0 = t_log[start] - 0.1 if start is not None else t_log[0]
         t_end = min(t0 + window, release + 0.05) if release is not None else t0 + window
-        keep = (t >= t0) & (t <= t_end)
+        keep = (t_log >= t0) & (t_log <= t_end)
         ax_f, ax_r = axes[0, k], axes[1, k]
-        t_log, force_log = resample(t[keep], force[keep])
         for axis, name in enumerate("xyz"):
-            ax_f.plot(t_log - t0, force_log[:, axis], lw=1, label=f"F{name}")
-        ax_f.plot(t_log - t0, np.linalg.norm(force_log, axis=1), color="k", lw=1.5, label="|F|")
+            ax_f.plot(t_log[keep] - t0, force_log[keep, axis], lw=1, label=f"F{name}")
+        ax_f.plot(t_log[keep] - t0, magnitude[keep], color="k", lw=1.5, label="|F|")
         ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
         ax_f.set_ylabel("force [N]")
-        t_rate, rate = force_rate(t[keep], force[keep])
+        t_rate, rate = rise_rates(t_log[keep], magnitude[keep])
         ax_r.plot(t_rate - t0, rate, color="C3", lw=1)
         ax_r.set_ylabel("d|F|/dt [N/s]")
         ax_r.set_xlabel("time from contact [s]")

@@ -31,4 +31,8 @@ def test_handover_forces_of_a_static_and_a_dynamic_handover():
     peak = max(np.max(line.get_ydata()) for line in force_axis.get_lines())
     assert abs(peak - episodes["static"].metrics.peak_force) < 0.35 * episodes["static"].metrics.peak_force
     assert "static" in force_axis.get_title() and "dynamic" in axes[1].get_title()
+    # The rate panels are the metrics' own 50 Hz rates: their peaks are the episodes' peak force rates.
+    for rate_axis, episode in zip(axes[2:], episodes.values(), strict=True):
+        drawn = max(np.max(line.get_ydata()) for line in rate_axis.get_lines())
+        assert abs(drawn - episode.metrics.peak_force_rate) < 1e-6
     plt.close(fig)

@@ -222,7 +222,7 @@ class SimulatedRater:
             return cls(seed, taste)
         if kind == "exact":
             return cls(seed, taste, sigma_rating=0.0, absolute_low=10.0, absolute_high=10.0)
-        raise ValueError(f"rater kind {kind!r} is not one of {', '.join(RATER_KINDS)}")
+        raise ValueError(f"rater = {kind!r} is not one of {', '.join(RATER_KINDS)}")
 
     def true_quality(self, metrics: Mapping | Metrics, speed: float) -> float:
         """The hidden quality in [1, 10] under this rater's taste (see :func:`true_quality`)."""

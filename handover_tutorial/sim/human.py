@@ -254,8 +254,9 @@ class Human:
             if self.bottle_body is not None:
                 if self.hold is None and since >= HOLD_AFTER * self.person.close_time:
                     self.hold = self._hold_bottle()
-                if self.hold is not None:
-                    # What the closed hand can carry before the bottle slips in it: friction on both sides.
+                # What the closed hand can carry before the bottle slips in it: friction on both sides. Set while
+                # the grip still builds; once it has, the limit stays.
+                if self.hold is not None and since <= self.person.close_time + self.world.time_step:
                     p.changeConstraint(self.hold, maxForce=2.0 * GRASP_FRICTION * self.grip, physicsClientId=c)
         elif self.contact_time is not None:
             self.grip = TOUCH_FORCE

@@ -105,11 +105,11 @@ def compute_metrics(
     force_mag = np.linalg.norm(bins[:, :3], axis=1)
     torque_mag = np.linalg.norm(bins[:, 3:], axis=1)
     peak = int(np.argmax(force_mag))
-    rates = np.diff(force_mag) / np.diff(bin_times)
+    _, rates = rise_rates(bin_times, force_mag)
     peak_force_rate = max(0.0, float(rates.max())) if rates.size else math.nan
 
     nan = math.nan
-    start = _contact_start_bin(force_mag, peak, contact_threshold)
+    start = contact_start_bin(force_mag, peak, contact_threshold)
     if start is None:
         contact_start, time_to_peak = nan, nan
     else:
@@ -131,7 +131,16 @@ def compute_metrics(
     )
 
 
-def _contact_start_bin(force_mag: np.ndarray, peak: int, threshold: float) -> int | None:
+def rise_rates(bin_times: np.ndarray, force_mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """d|F|/dt between consecutive bins of the log, in N/s, stamped midway between them: (times (B-1,), rates).
+
+    bin_times (B,) and force_mag (B,) as :func:`resample` and the norm of its force bins give them; the peak
+    force rate is the largest of these rates.
+    """
+    return 0.5 * (bin_times[1:] + bin_times[:-1]), np.diff(force_mag) / np.diff(bin_times)
+
+
+def contact_start_bin(force_mag: np.ndarray, peak: int, threshold: float = CONTACT_THRESHOLD) -> int | None:
     """Index of the first bin of the run above ``threshold`` that contains bin ``peak``, or None."""
     if not force_mag[peak] > threshold:
         return None
