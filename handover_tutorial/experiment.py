@@ -27,7 +27,7 @@ import numpy as np
 
 from handover_tutorial import params as P
 from handover_tutorial.feedback.log import FeedbackLog
-from handover_tutorial.feedback.rater import SimulatedRater
+from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD  # printed beside ours
@@ -141,6 +141,26 @@ def _policy_arrays(policy: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(policy["a"], dtype=float), np.asarray(policy["A"], dtype=float).reshape(P.DIM, -1)
 
 
+#: The middle of the hand speeds μ(s) draws from (m/s): where the table says how far each parameter moved.
+MIDDLE_SPEED = 0.5 * (LoopSettings.context_low + LoopSettings.context_high)
+
+
+def shift_in_initial_std(mean, change_per_speed, speed: float = MIDDLE_SPEED) -> np.ndarray:
+    """How far a policy's mean at hand speed ``speed`` (m/s) lies from the initial mean, per parameter, in
+    units of the initial policy's standard deviations: (a + A s − a₀) / σ₀.
+
+    mean: a (7,) and change_per_speed: A (7,) per m/s, in the paper's units. C-REPS moves the mean by at most a
+    few of the sampling policy's standard deviations per update, so this says how much of the way learning
+    went, in the units that its step size is measured in.
+    """
+    mean = np.asarray(mean, dtype=float)
+    change = np.asarray(change_per_speed, dtype=float)
+    if mean.shape != (P.DIM,) or change.shape != (P.DIM,):
+        raise ValueError(f"mean and change_per_speed must have shape ({P.DIM},); got {mean.shape} and "
+                         f"{change.shape}")
+    return (mean + change * float(speed) - P.INITIAL_MEAN) / P.INITIAL_STD
+
+
 def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "noisy") -> dict:
     """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale); ``rater`` names
     the simulated rater that gave the feedback."""
@@ -162,6 +182,11 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
     last_q = [c["true_quality"][-1] for c in curves]
     a = np.mean([_policy_arrays(r.policy)[0] for r in results], axis=0)
     A = np.mean([_policy_arrays(r.policy)[1] for r in results], axis=0)
+    paper_a = [P.PAPER_LEARNED_MEAN[n] for n in P.NAMES]
+    paper_A = [P.PAPER_LEARNED_SLOPE[n] for n in P.NAMES]
+    true_rose = None
+    if all(q is not None for q in first_q + last_q):
+        true_rose = bool(all(b > a_ for a_, b in zip(first_q, last_q, strict=True)))
     return {
         "settings": {
             "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
@@ -175,14 +200,18 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
         "initial_true_quality": _mean_or_none(first_q),
         "final_true_quality": _mean_or_none(last_q),
         "improved_in_every_trial": bool(all(b > a_ for a_, b in zip(first, last, strict=True))),
+        "true_quality_improved_in_every_trial": true_rose,
         "initial_mean": P.INITIAL_MEAN.tolist(),
         "learned_mean": a.tolist(),
         "learned_A": A[:, 0].tolist(),
+        "middle_speed": MIDDLE_SPEED,
+        "learned_shift_in_initial_std": shift_in_initial_std(a, A[:, 0]).tolist(),
         "paper": {
             "initial_reward": PAPER_INITIAL_REWARD,
             "final_reward": PAPER_FINAL_REWARD,
-            "learned_mean": [P.PAPER_LEARNED_MEAN[n] for n in P.NAMES],
-            "learned_A": [P.PAPER_LEARNED_SLOPE[n] for n in P.NAMES],
+            "learned_mean": paper_a,
+            "learned_A": paper_A,
+            "learned_shift_in_initial_std": shift_in_initial_std(paper_a, paper_A).tolist(),
         },
         "trials": curves,
     }
@@ -204,36 +233,65 @@ def _mean_or_none(values):
 
 
 def format_table(summary: dict) -> str:
-    """Ours beside the paper's, as plain text."""
+    """Ours beside the paper's, as plain text: the rewards (mean over trials, then each trial), the learned
+    policy mean and its change with the hand speed, and how far each parameter moved at the middle speed."""
     settings = summary["settings"]
     notes = []
-    if settings.get("rater", "noisy") != "noisy":
-        notes.append(f"rater: {settings['rater']} (every episode rated with its true quality, not the paper's)")
+    rater = settings.get("rater", "noisy")
+    if rater != "noisy":
+        description = RATER_DESCRIPTIONS.get(rater, "not the paper's feedback")
+        notes.append(f"rater = {rater}: {description}")
     if settings["epsilon"] != LoopSettings.epsilon:
         notes.append(f"epsilon = {settings['epsilon']:g} (the paper's: {LoopSettings.epsilon:g})")
+    has_truth = summary["initial_true_quality"] is not None
     lines = notes + [
         f"{'':<26}{'ours':>10}{'paper':>10}",
         f"{'expected latent reward':<26}{'':>10}{'':>10}",
         f"{'  initial policy':<26}{summary['initial_reward']:>10.2f}{summary['paper']['initial_reward']:>10.1f}",
         f"{'  after learning':<26}{summary['final_reward']:>10.2f}{'~' + str(summary['paper']['final_reward']):>10}",
     ]
-    if summary["initial_true_quality"] is not None:
+    if has_truth:
         lines += [
             f"{'true quality (rater)':<26}",
             f"{'  initial policy':<26}{summary['initial_true_quality']:>10.2f}{'-':>10}",
             f"{'  after learning':<26}{summary['final_true_quality']:>10.2f}{'-':>10}",
         ]
-    lines.append(f"{'learned mean a':<26}{'ours':>10}{'paper':>10}{'initial':>10}   "
-                 f"{'A (per m/s)':>12}{'paper':>10}")
+    header = f"{'each trial (seed)':<26}{'expected latent reward':>24}"
+    lines.append(header + (f"{'true quality':>18}" if has_truth else ""))
+    for trial in summary["trials"]:
+        row = f"{'  ' + str(trial['seed']):<26}{_first_to_last(trial['expected_reward']):>24}"
+        if has_truth:
+            row += f"{_first_to_last(trial['true_quality']):>18}"
+        lines.append(row)
+    speed = summary.get("middle_speed", MIDDLE_SPEED)
+    lines.append(f"{'learned mean a':<26}{'ours':>9}{'paper':>9}{'initial':>9} {'A (per m/s)':>12}{'paper':>9}"
+                 f"  moved at {speed:g} m/s (initial std)")
+    ours_shift = summary.get("learned_shift_in_initial_std") or shift_in_initial_std(
+        summary["learned_mean"], summary["learned_A"], speed)
+    paper_shift = shift_in_initial_std(summary["paper"]["learned_mean"], summary["paper"]["learned_A"], speed)
     for k, p in enumerate(P.PARAMETERS):
         lines.append(
-            f"{'  ' + p.name + ' [' + p.unit + ']':<26}{summary['learned_mean'][k]:>10.2f}"
-            f"{summary['paper']['learned_mean'][k]:>10.2f}{P.INITIAL_MEAN[k]:>10.2f}   "
-            f"{summary['learned_A'][k]:>12.2f}{summary['paper']['learned_A'][k]:>10.2f}"
+            f"{'  ' + p.name + ' [' + p.unit + ']':<26}{summary['learned_mean'][k]:>9.2f}"
+            f"{summary['paper']['learned_mean'][k]:>9.2f}{P.INITIAL_MEAN[k]:>9.2f} "
+            f"{summary['learned_A'][k]:>12.2f}{summary['paper']['learned_A'][k]:>9.2f}"
+            f"  ours {ours_shift[k]:+5.1f}, paper {paper_shift[k]:+5.1f}"
         )
-    every = "yes" if summary["improved_in_every_trial"] else "no"
-    lines.append(f"reward improved in every one of {summary['settings']['trials']} trials: {every}")
+    n = summary["settings"]["trials"]
+    lines.append(f"expected latent reward rose in every one of {n} trials: "
+                 + _yes_or_count([t["expected_reward"] for t in summary["trials"]]))
+    if has_truth:
+        lines.append(f"true quality rose in every one of {n} trials: "
+                     + _yes_or_count([t["true_quality"] for t in summary["trials"]]))
     return "\n".join(lines)
+
+
+def _first_to_last(curve) -> str:
+    return f"{curve[0]:.2f} -> {curve[-1]:.2f}"
+
+
+def _yes_or_count(curves) -> str:
+    rose = sum(c[-1] > c[0] for c in curves)
+    return "yes" if rose == len(curves) else f"no ({rose} of {len(curves)})"
 
 
 def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: float = 0.9, seed: int = 0):

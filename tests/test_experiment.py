@@ -12,8 +12,16 @@ import numpy as np
 import pytest
 
 from handover_tutorial import params as P
-from handover_tutorial.experiment import format_table, gp_inputs, one_trial, run_experiment
+from handover_tutorial.experiment import (
+    MIDDLE_SPEED,
+    format_table,
+    gp_inputs,
+    one_trial,
+    run_experiment,
+    shift_in_initial_std,
+)
 from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS
 from handover_tutorial.learn.loop import LoopSettings
 
 
@@ -71,6 +79,35 @@ def test_experiment_summary_has_the_papers_figures_and_is_json(tmp_path):
     assert "6.8" in table and "stiffness_y" in table and "1.29" in table
 
 
+def test_the_table_shows_every_trial_and_how_far_the_policy_moved():
+    summary = run_experiment(3, 3, seed=20, settings=SHORT, runner=synthetic_handover)
+    table = format_table(summary)
+    for trial in summary["trials"]:
+        gp, truth = trial["expected_reward"], trial["true_quality"]
+        row = next(line for line in table.splitlines() if line.split()[:1] == [str(trial["seed"])])
+        assert f"{gp[0]:.2f} -> {gp[-1]:.2f}" in row and f"{truth[0]:.2f} -> {truth[-1]:.2f}" in row
+    rose = sum(t["true_quality"][-1] > t["true_quality"][0] for t in summary["trials"])
+    verdict = "yes" if rose == 3 else f"no ({rose} of 3)"
+    assert f"true quality rose in every one of 3 trials: {verdict}" in table
+    assert summary["true_quality_improved_in_every_trial"] == (rose == 3)
+    # The shift at the middle speed is the mean policy's, in initial standard deviations.
+    a, A = np.array(summary["learned_mean"]), np.array(summary["learned_A"])
+    expected = (a + A * MIDDLE_SPEED - P.INITIAL_MEAN) / P.INITIAL_STD
+    np.testing.assert_allclose(summary["learned_shift_in_initial_std"], expected)
+    slope_row = next(line for line in table.splitlines() if line.lstrip().startswith("finger_slope"))
+    assert f"ours {expected[P.NAMES.index('finger_slope')]:+5.1f}" in slope_row
+
+
+def test_shift_in_initial_std():
+    assert MIDDLE_SPEED == pytest.approx(0.55)
+    np.testing.assert_allclose(shift_in_initial_std(P.INITIAL_MEAN, np.zeros(7)), np.zeros(7))
+    # The paper's learned rotational stiffness at 0.55 m/s, 1.29 - 0.31 * 0.55 Nm/rad, is 3.3 initial std below.
+    paper = shift_in_initial_std(P.as_array(P.PAPER_LEARNED_MEAN), P.as_array(P.PAPER_LEARNED_SLOPE))
+    assert paper[0] == pytest.approx((1.29 - 0.31 * 0.55 - 2.75) / 0.5)
+    with pytest.raises(ValueError, match=r"shape \(7,\)"):
+        shift_in_initial_std(np.zeros(6), np.zeros(7))
+
+
 def test_learning_improves_the_synthetic_handover():
     settings = LoopSettings(n_updates=6, first_batch=30, batch=10, n_artificial=300, gp_restarts=1)
     summary = run_experiment(1, 6, seed=1, settings=settings, runner=synthetic_handover)
@@ -91,8 +128,8 @@ def test_the_exact_rater_and_epsilon_reach_the_trial_and_the_summary(tmp_path):
     for record in log.feedback:
         assert record.value == int(np.clip(np.rint(truth[record.episode_id]), 1, 10))
     table = format_table(summary)
-    assert "rater: exact" in table and "epsilon = 1.5 (the paper's: 0.75)" in table
-    assert "rater:" not in format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))
+    assert f"rater = exact: {RATER_DESCRIPTIONS['exact']}" in table and "epsilon = 1.5 (the paper's: 0.75)" in table
+    assert "rater =" not in format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))
     with pytest.raises(ValueError, match="rater = 'perfect'"):
         run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, rater="perfect")
 

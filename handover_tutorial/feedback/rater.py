@@ -160,9 +160,15 @@ def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = R
     return float(1.0 + 9.0 * math.exp(-taste.sensitivity * penalty))
 
 
-#: The kinds of simulated rater the experiment offers: the paper's kind of feedback ("noisy", the defaults of
-#: :class:`SimulatedRater`) and a rater who rates every episode with its true quality ("exact", not in the paper).
-RATER_KINDS = ("noisy", "exact")
+#: The kinds of simulated rater the experiment offers, each with what it does (printed beside the results): the
+#: paper's kind of feedback ("noisy", the defaults of :class:`SimulatedRater`) and a rater who rates every
+#: episode with its true quality ("exact", not in the paper).
+RATER_DESCRIPTIONS = {
+    "noisy": "absolute ratings mostly for very good or very bad handovers, otherwise a noisy preference against "
+             "the previous one: the paper's kind of feedback",
+    "exact": "every episode rated with its true quality, rounded to the 1-10 scale: not the paper's feedback",
+}
+RATER_KINDS = tuple(RATER_DESCRIPTIONS)
 
 
 class SimulatedRater:
