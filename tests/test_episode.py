@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from handover_tutorial import params
-from handover_tutorial.sim import run_episode
+from handover_tutorial.sim import human, run_episode
 from handover_tutorial.sim.episode import CONTACT_STOP
 from handover_tutorial.sim.fidelity import FAILURES
 from handover_tutorial.sim.human import SLOW_DISTANCE, Person
@@ -145,6 +145,18 @@ def test_a_fast_hand_lands_on_the_bottle_without_an_impact(speed):
     # 50 Hz log read 960-1250 N/s. Braking on the hand's own distance keeps them near the real 116-412 N/s.
     rates = [run_episode(None, speed, seed=seed).metrics.peak_force_rate for seed in range(5, 11)]
     assert max(rates) < 600.0, rates
+
+
+def test_the_persons_skin_softens_the_touch_of_a_fast_hand(monkeypatch):
+    # A rigid box for a hand strikes the bottle with short spikes; the skin's compliance (sim/human.py) lands the
+    # same fast handovers with a gentler rise of the force, as a real hand does.
+    def mean_peak_rate():
+        return np.mean([run_episode(None, 1.0, seed=seed).metrics.peak_force_rate for seed in range(5, 11)])
+
+    skin = mean_peak_rate()
+    monkeypatch.setattr(human, "SKIN_STIFFNESS", None)
+    rigid = mean_peak_rate()
+    assert skin < 0.9 * rigid, (skin, rigid)
 
 
 def test_a_person_who_aims_off_centre_still_takes_the_bottle_with_a_firm_grasp():

@@ -5,7 +5,8 @@
      z up. The base link is the palm, behind the bottle (on the -y side), with a fixed thumb on the robot side
      (-x). The fingers sit on the far side (+x) and close towards the thumb on a prismatic joint (0 m = open,
      0.06 m = closed). Its origin is the grasp centre: where the bottle's axis sits once the hand has closed.
-     The arm's compliance is not in this file: the simulation drives the palm with an impedance law. -->
+     The arm's compliance is not in this file: the simulation drives the palm with an impedance law, and sets
+     the skin's contact stiffness and damping (sim/human.py, SKIN_STIFFNESS). -->
 <robot name="human_hand">
   <link name="human_palm">
     <contact><lateral_friction value="1.0"/></contact>

@@ -17,7 +17,7 @@ and the preferred time window move linearly with the hand speed from the static 
 weights follow the paper's observations and the authors' 44 real trials; one scale constant
 (``RaterTaste.sensitivity``) is set so that the paper's initial policy, run in our simulator, averages about
 6.8, as the authors' person rated it. With it, the authors' median real trial (0.56 s, 39.4 N, ~250 N/s,
-~5.5 Nm) scores about 7.0 at a middle speed (0.55 m/s), 7.5 at 0.4 m/s, and an excellent one (0.5 s, 25 N,
+~5.5 Nm) scores about 6.9 at a middle speed (0.55 m/s), 7.4 at 0.4 m/s, and an excellent one (0.5 s, 25 N,
 150 N/s, 4 Nm) about 8.9. The time to the force peak is not used: in those trials it follows the handover time.
 """
 
@@ -72,9 +72,9 @@ class RaterTaste:
     torque_width: float = 0.5  # Nm
     # How strongly the penalties count, q = 1 + 9·exp(−sensitivity·P). The one number known about the authors'
     # rater is that the hand-tuned initial policy averaged about 6.8; with the penalties above, the initial
-    # policy's episodes in our simulator average that at 0.93 (bench/rater_calibration.py measures it). The
+    # policy's episodes in our simulator average that at 0.98 (bench/rater_calibration.py measures it). The
     # weights above keep the relative importance the paper describes; this one constant sets the scale.
-    sensitivity: float = 0.93
+    sensitivity: float = 0.98
     # Failures, on the 1-10 scale.
     quality_drop: float = 1.0
     quality_no_release: float = 1.5

@@ -4,7 +4,8 @@ The person's hand (``urdf/human_hand.urdf``) is a free body driven by the person
 impedance around a reference that the person moves: stiffness 350-450 N/m and a damping ratio of 0.8 (the
 range measured for human arm endpoint stiffness in reaching), plus the arm's own weight compensation. A stiff
 or kinematic hand would make the contact forces rise at kN/s; the compliant arm lands them in the hundreds of
-N/s that the paper's real trials show.
+N/s that the paper's real trials show. The hand's surface is compliant too (``SKIN_STIFFNESS``, about 10 N/mm
+like a loaded finger pad): a rigid box would still strike the bottle with short spikes at each touch.
 
 The script of one approach, all along world +y (the hand frame's -x):
 
@@ -76,6 +77,14 @@ HOLD_AFTER = 0.5
 GRASP_FRICTION = 1.0  # skin on the bottle
 ROT_STIFFNESS = 8.0  # Nm/rad, the person's wrist
 ROT_DAMPING = 0.35  # Nm s/rad
+#: The hand's skin and soft tissue: a compliant contact (PyBullet's contact stiffness and damping) instead of
+#: a rigid box. A loaded finger pad or palm gives about 10 N/mm; the damping makes the contact about 0.85 of
+#: critically damped for the hand's mass. A rigid hand strikes the bottle with a few kN/s at every touch and
+#: catch, and which 50 Hz bin such a spike lands in varies from episode to episode: the same parameters and
+#: hand speed then scored differently by so much that a person's other variations hardly mattered beside it.
+#: None makes the hand rigid (PyBullet's default contact), for comparison: bench/feedback_value.py runs both.
+SKIN_STIFFNESS: float | None = 1.0e4  # N/m
+SKIN_DAMPING = 200.0  # N s/m
 
 
 @dataclass(frozen=True)
@@ -139,9 +148,10 @@ class Human:
         self.body = world.load_urdf("human_hand.urdf", pos=start.tolist())
         c = world.client
         self.finger = 0
+        skin = {} if SKIN_STIFFNESS is None else {"contactStiffness": SKIN_STIFFNESS, "contactDamping": SKIN_DAMPING}
         for link in (-1, 0):
             p.changeDynamics(
-                self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=c
+                self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=c, **skin
             )
         p.setJointMotorControl2(self.body, self.finger, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
         self.aim = start.copy()
