@@ -130,9 +130,10 @@ def main() -> dict:
     retest, retest_rigid = retest_r(test, again), retest_r(*rigid)
     print(f"{len(episodes)} episodes of the initial policy ({failures} failures); GP fitted on the first E in "
           f"order, scored on {len(test)} held out")
+    ratio = f", ratio {retest / retest_rigid:.1f}" if retest_rigid > 0.05 else ""
     print(f"the same (s, ω) run twice with different people: r given s = {retest:.2f}, so no model of the "
           f"parameters exceeds r given s = {np.sqrt(max(retest, 0.0)):.2f} (with a rigid hand instead of the "
-          f"skin: {retest_rigid:.2f}, ratio {retest / retest_rigid:.1f})")
+          f"skin: {retest_rigid:.2f}{ratio})")
     print(f"{'feedback':<24}" + "".join(f"{'E = ' + str(e):>22}" for e in SIZES))
     print(f"{'':<24}" + "".join(f"{'r':>11}{'r given s':>11}" for _ in SIZES))
     figures = {"episodes": len(episodes), "test": len(test), "repeats": args.repeats, "sizes": list(SIZES),
@@ -162,9 +163,13 @@ def main() -> dict:
     exact = figures["raters"]["exact rating of each"]
     for size in SIZES:
         key = str(size)
+        base = mix[key]["r_given_speed"]
+        if base < 0.05:  # a ratio to (almost) nothing says nothing
+            print(f"E = {size}: r given s of the paper's mix is {base:.2f}, too small for a ratio")
+            continue
         print(f"E = {size}: r given s, noisy rating of each / paper's mix = "
-              f"{each[key]['r_given_speed'] / mix[key]['r_given_speed']:.2f}; exact / paper's mix = "
-              f"{exact[key]['r_given_speed'] / mix[key]['r_given_speed']:.2f}")
+              f"{each[key]['r_given_speed'] / base:.2f}; exact / paper's mix = "
+              f"{exact[key]['r_given_speed'] / base:.2f}")
     write_results("feedback_value", figures)
     return figures
 
