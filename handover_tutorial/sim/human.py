@@ -80,9 +80,9 @@ ROT_DAMPING = 0.35  # Nm s/rad
 #: The hand's skin and soft tissue: a compliant contact (PyBullet's contact stiffness and damping) instead of
 #: a rigid box. A loaded finger pad or palm gives about 10 N/mm; the damping makes the contact about 0.85 of
 #: critically damped for the hand's mass. A rigid hand strikes the bottle with a few kN/s at every touch and
-#: catch, and which 50 Hz bin such a spike lands in varies from episode to episode: the same parameters and
-#: hand speed then scored differently by so much that a person's other variations hardly mattered beside it.
-#: None makes the hand rigid (PyBullet's default contact), for comparison: bench/feedback_value.py runs both.
+#: catch, and which 50 Hz bin such a spike lands in varies from episode to episode: episodes with the same
+#: parameters and hand speed then agree less from one person to the next (bench/feedback_value.py measures it).
+#: None makes the hand rigid (PyBullet's default contact), for comparison: that benchmark runs both.
 SKIN_STIFFNESS: float | None = 1.0e4  # N/m
 SKIN_DAMPING = 200.0  # N s/m
 
