@@ -53,12 +53,12 @@ RATERS = {
 
 
 def _episode(job) -> dict:
-    speed, omega, seed, *rigid = job
+    speed, omega, seed, rigid = job
     from handover_tutorial.sim import human
     from handover_tutorial.sim.episode import run_episode
 
     # The person's skin as the simulator has it, or (for the comparison) a rigid hand.
-    human.SKIN_STIFFNESS = None if rigid and rigid[0] else SKIN_STIFFNESS
+    human.SKIN_STIFFNESS = None if rigid else SKIN_STIFFNESS
     return {"speed": speed, "omega": omega, "metrics": run_episode(omega, speed, seed=seed).metrics.to_dict()}
 
 
@@ -110,12 +110,12 @@ def main() -> dict:
     jobs = []
     for _ in range(n):
         s = float(rng.uniform(settings.context_low, settings.context_high))
-        jobs.append((s, policy.sample(np.array([[s]]), rng)[0].tolist(), int(rng.integers(2**31))))
+        jobs.append((s, policy.sample(np.array([[s]]), rng)[0].tolist(), int(rng.integers(2**31)), False))
     with ProcessPoolExecutor(args.workers) as pool:
         episodes = list(pool.map(_episode, jobs, chunksize=4))
         held_out = jobs[max(SIZES):]
-        again = list(pool.map(_episode, [(s, w, seed + 1) for s, w, seed in held_out], chunksize=4))
-        rigid = [list(pool.map(_episode, [(s, w, seed + k, True) for s, w, seed in held_out], chunksize=4))
+        again = list(pool.map(_episode, [(s, w, seed + 1, False) for s, w, seed, _ in held_out], chunksize=4))
+        rigid = [list(pool.map(_episode, [(s, w, seed + k, True) for s, w, seed, _ in held_out], chunksize=4))
                  for k in (0, 1)]
     failures = sum(e["metrics"]["outcome"] != "success" for e in episodes)
     pool_, test = episodes[: max(SIZES)], episodes[max(SIZES):]

@@ -85,6 +85,10 @@ def main() -> dict:
     base = figures["policies"]["initial mean"]["mean_true_quality"]
     for entry in figures["policies"].values():
         entry["minus_initial_mean"] = entry["mean_true_quality"] - base
+    # What a policy whose mean follows the hand speed could reach with these vectors: the best at each speed.
+    best = np.max([entry["by_speed"] for entry in figures["policies"].values()], axis=0)
+    figures["best_at_each_speed"] = {"by_speed": best.tolist(), "mean_true_quality": float(best.mean())}
+    print(f"{'the best of these at each speed':<36} {best.mean():5.2f}   by speed {np.array2string(best, precision=2)}")
     write_results("policies", figures)
     return figures
 

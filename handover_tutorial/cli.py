@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from handover_tutorial import __version__
 from handover_tutorial import params as P
-from handover_tutorial.feedback.rater import RATER_KINDS
+from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 
 EXIT_USAGE = 2
 
@@ -103,8 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--epsilon", type=_positive_float, default=0.75,
                        help="the KL bound of each C-REPS update in nats (the paper's 0.75)")
     learn.add_argument("--rater", choices=RATER_KINDS, default="noisy",
-                       help="noisy: the simulated person (ratings and preferences, the paper's kind of feedback); "
-                            "exact: every episode rated with its true quality (default noisy)")
+                       help="; ".join(f"{kind}: {text}" for kind, text in RATER_DESCRIPTIONS.items())
+                       + " (default noisy)")
     learn.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     return parser
 

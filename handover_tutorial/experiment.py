@@ -4,10 +4,10 @@ Chapter 8 ("Learning the handover") runs it; ``python -m handover_tutorial learn
 paper's settings (Sec. 4.1): L = 40 episodes before the first update and 10 before each later one, Q = 500
 artificial samples, ε = 0.75, H updates, 5 independent trials.
 
-Two raters are available (``rater=``): ``"noisy"``, the simulated person of chapter 5 (absolute ratings mostly for
-very good or very bad handovers, otherwise a noisy preference against the previous one), and ``"exact"``, who
-rates every episode with its true quality rounded to the 1-10 scale. The exact rater is not in the paper: running
-both shows how much the noise of human feedback costs, apart from what the learner itself can reach.
+Two raters are available (``rater=``, described in
+:data:`~handover_tutorial.feedback.rater.RATER_DESCRIPTIONS`): ``"noisy"``, the simulated person of chapter 5, and
+``"exact"``, who rates every episode with its true quality. The exact rater is not in the paper: running both
+shows how much the noise of human feedback costs, apart from what the learner itself can reach.
 """
 
 from __future__ import annotations
@@ -266,8 +266,7 @@ def format_table(summary: dict) -> str:
     speed = summary.get("middle_speed", MIDDLE_SPEED)
     lines.append(f"{'learned mean a':<26}{'ours':>9}{'paper':>9}{'initial':>9} {'A (per m/s)':>12}{'paper':>9}"
                  f"  moved at {speed:g} m/s (initial std)")
-    ours_shift = summary.get("learned_shift_in_initial_std") or shift_in_initial_std(
-        summary["learned_mean"], summary["learned_A"], speed)
+    ours_shift = shift_in_initial_std(summary["learned_mean"], summary["learned_A"], speed)
     paper_shift = shift_in_initial_std(summary["paper"]["learned_mean"], summary["paper"]["learned_A"], speed)
     for k, p in enumerate(P.PARAMETERS):
         lines.append(
