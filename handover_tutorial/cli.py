@@ -40,6 +40,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be 0 or more")
+    return value
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -105,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--rater", choices=RATER_KINDS, default="noisy",
                        help="; ".join(f"{kind}: {text}" for kind, text in RATER_DESCRIPTIONS.items())
                        + " (default noisy)")
+    learn.add_argument("--eval-episodes", type=_count, default=P.EVALUATION_EPISODES,
+                       help="unrated episodes that measure the initial and each learned policy's true quality "
+                            f"after learning ({P.EVALUATION_EPISODES}; 0 skips it)")
     learn.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     return parser
 

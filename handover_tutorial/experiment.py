@@ -27,10 +27,10 @@ import numpy as np
 
 from handover_tutorial import params as P
 from handover_tutorial.feedback.log import FeedbackLog
-from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater
+from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
-from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD  # printed beside ours
+from handover_tutorial.params import EVALUATION_EPISODES, EVALUATION_SEED, PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD
 
 
 def gp_inputs(contexts: np.ndarray, omegas: np.ndarray) -> np.ndarray:
@@ -49,6 +49,62 @@ def simulate(episode_id: int, context: np.ndarray, omega: np.ndarray, seed: int)
 
     episode = run_episode(omega, float(context[0]), seed=seed)
     return {"speed": float(context[0]), "metrics": episode.metrics.to_dict()}
+
+
+def evaluation_speeds(n_episodes: int) -> np.ndarray:
+    """The hand speeds of an evaluation: the midpoints of ``n_episodes`` equal bins of μ(s) (0.1-1.0 m/s).
+
+    Spread evenly rather than drawn, so that the speed, which alone moves the quality by about 3 points, adds
+    no sampling noise to the mean.
+    """
+    n = int(n_episodes)
+    if n < 1:
+        raise ValueError(f"n_episodes = {n_episodes!r} must be at least 1")
+    low, high = LoopSettings.context_low, LoopSettings.context_high
+    return low + (high - low) * (np.arange(n) + 0.5) / n
+
+
+def evaluate_policy(policy: LinearGaussianPolicy, n_episodes: int = EVALUATION_EPISODES, *,
+                    seed: int = EVALUATION_SEED, runner=simulate, quality=None, progress=None) -> dict:
+    """A policy's true quality, measured on ``n_episodes`` new episodes that nobody rates.
+
+    The newest batch of a trial (10 episodes at random speeds with random people) reads the true quality with
+    a standard error of 0.1-0.3, and the policy after the last update never runs in the trial at all. This runs
+    that policy (its samples, exploration included, as a batch would) at :func:`evaluation_speeds`; ``seed``
+    fixes the people and the exploration draws, so two policies evaluated with the same seed meet the same
+    people at the same speeds (common random numbers) and their difference is not a difference of draws.
+
+    runner(episode_id, context, omega, seed) -> {"speed", "metrics"}; quality(metrics, speed) -> 1-10, the
+    simulated rater's true quality by default; progress(done, total) after each episode.
+    Returns {"n_episodes", "mean", "sem", "failures", "seed"}.
+    """
+    speeds = evaluation_speeds(n_episodes)
+    quality = quality or true_quality
+    rng = np.random.default_rng([seed, 0])
+    omegas = policy.sample(speeds[:, None], rng)
+    people = np.random.default_rng([seed, 1]).integers(2**31, size=len(speeds))
+    values, failures = [], 0
+    for k, (speed, omega) in enumerate(zip(speeds, omegas, strict=True)):
+        result = runner(k, np.array([speed]), omega, int(people[k]))
+        values.append(float(quality(result["metrics"], result["speed"])))
+        failures += result["metrics"]["outcome"] != "success"
+        if progress is not None:
+            progress(k + 1, len(speeds))
+    values = np.asarray(values)
+    sem = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+    return {"n_episodes": len(values), "mean": float(values.mean()), "sem": sem, "failures": int(failures),
+            "seed": int(seed)}
+
+
+def evaluate_initial_policy(n_episodes: int = EVALUATION_EPISODES, *, runner=simulate, rater: str = "noisy",
+                            progress_queue=None) -> dict:
+    """:func:`evaluate_policy` of the paper's initial policy, with the rater kind's true quality."""
+    def progress(done, total):
+        if progress_queue is not None:
+            progress_queue.put(("initial", done, total))
+
+    return evaluate_policy(LinearGaussianPolicy.initial(), n_episodes, runner=runner,
+                           quality=SimulatedRater.of_kind(rater, 0).true_quality, progress=progress)
 
 
 @dataclass
@@ -78,12 +134,15 @@ def one_trial(
     runner=simulate,
     progress_queue=None,
     rater: str = "noisy",
+    evaluation_episodes: int = 0,
 ) -> TrialResult:
     """One learning trial with the simulated rater (its seed derived from the trial's).
 
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. Writes the trial's feedback log to
-    ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given.
+    ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given. evaluation_episodes: when > 0, the learned
+    policy is then measured on that many unrated episodes (:func:`evaluate_policy`, in ``result.evaluation``).
     """
+    evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     rater = SimulatedRater.of_kind(rater, seed + 7919)
     log = None
     if out_dir is not None:
@@ -98,7 +157,7 @@ def one_trial(
         if progress_queue is not None:
             progress_queue.put((seed, done, total))
 
-    return run_trial(
+    result = run_trial(
         run,
         _LoggedRater(rater, log),
         LinearGaussianPolicy.initial(),
@@ -109,6 +168,13 @@ def one_trial(
         summarize=lambda result: {"outcome": result["metrics"]["outcome"], "metrics": result["metrics"]},
         progress=progress,
     )
+    if evaluation_episodes > 0:
+        learned = len(result.episodes)
+        evaluation = evaluate_policy(
+            LinearGaussianPolicy.from_dict(result.policy), evaluation_episodes, runner=runner,
+            quality=rater.true_quality, progress=lambda done, total: progress(learned + done, learned + total))
+        result = replace(result, evaluation=evaluation)
+    return result
 
 
 def run_experiment(
@@ -122,19 +188,36 @@ def run_experiment(
     runner=simulate,
     progress_queue=None,
     rater: str = "noisy",
+    evaluation_episodes: int = 0,
 ) -> dict:
     """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
 
     executor: any concurrent.futures.Executor (a process pool, or a cluster's) to run the trials in parallel.
     runner(episode_id, context, omega, seed) -> {"speed", "metrics"}: the simulated handover by default.
-    rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`.
+    rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. evaluation_episodes: when > 0, the
+    initial policy and each trial's learned policy are measured on that many unrated episodes
+    (:func:`evaluate_policy`).
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
+    evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
     trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue,
-                    rater=rater)
+                    rater=rater, evaluation_episodes=evaluation_episodes)
+    job = partial(evaluate_initial_policy, evaluation_episodes, runner=runner, rater=rater,
+                  progress_queue=progress_queue)
+    # On an executor the initial policy's evaluation runs beside the trials.
+    pending = executor.submit(job) if evaluation_episodes and executor is not None else None
     results = run_trials(trial, [seed + k for k in range(n_trials)], executor)
-    return summarize(results, settings, rater)
+    initial = None
+    if evaluation_episodes:
+        initial = pending.result() if pending is not None else job()
+    return summarize(results, settings, rater, initial_evaluation=initial)
+
+
+def _check_evaluation_episodes(value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+        raise ValueError(f"evaluation_episodes = {value!r} must be an integer >= 0 (0 skips the evaluation)")
+    return int(value)
 
 
 def _policy_arrays(policy: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -161,9 +244,11 @@ def shift_in_initial_std(mean, change_per_speed, speed: float = MIDDLE_SPEED) ->
     return (mean + change * float(speed) - P.INITIAL_MEAN) / P.INITIAL_STD
 
 
-def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "noisy") -> dict:
+def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "noisy", *,
+              initial_evaluation: dict | None = None) -> dict:
     """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale); ``rater`` names
-    the simulated rater that gave the feedback."""
+    the simulated rater that gave the feedback. initial_evaluation: :func:`evaluate_policy` of the initial
+    policy, to set beside the trials' ``evaluation`` of their learned policies (both or neither)."""
     curves = []
     for r in results:
         curves.append({
@@ -175,6 +260,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
             "effective_sample_size": [u.effective_sample_size for u in r.updates],
             "success_rate": _success_rates(r),
             "policies": [u.policy_before for u in r.updates] + [r.policy],
+            "learned_policy_evaluation": r.evaluation,
         })
     first = [c["expected_reward"][0] for c in curves]
     last = [c["expected_reward"][-1] for c in curves]
@@ -187,6 +273,18 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
     true_rose = None
     if all(q is not None for q in first_q + last_q):
         true_rose = bool(all(b > a_ for a_, b in zip(first_q, last_q, strict=True)))
+    evaluations = [r.evaluation for r in results]
+    if any((e is None) != (initial_evaluation is None) for e in evaluations):
+        raise ValueError("initial_evaluation and every trial's evaluation must be given together, or none")
+    evaluated = None
+    if initial_evaluation is not None:
+        learned = [e["mean"] for e in evaluations]
+        evaluated = {
+            "n_episodes": initial_evaluation["n_episodes"],
+            "initial_policy": initial_evaluation,
+            "learned_policy_mean": float(np.mean(learned)),
+            "better_in_every_trial": bool(all(q > initial_evaluation["mean"] for q in learned)),
+        }
     return {
         "settings": {
             "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
@@ -201,6 +299,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
         "final_true_quality": _mean_or_none(last_q),
         "improved_in_every_trial": bool(all(b > a_ for a_, b in zip(first, last, strict=True))),
         "true_quality_improved_in_every_trial": true_rose,
+        "evaluation": evaluated,
         "initial_mean": P.INITIAL_MEAN.tolist(),
         "learned_mean": a.tolist(),
         "learned_A": A[:, 0].tolist(),
@@ -256,12 +355,24 @@ def format_table(summary: dict) -> str:
             f"{'  initial policy':<26}{summary['initial_true_quality']:>10.2f}{'-':>10}",
             f"{'  after learning':<26}{summary['final_true_quality']:>10.2f}{'-':>10}",
         ]
+    evaluation = summary.get("evaluation")
+    if evaluation:
+        initial = evaluation["initial_policy"]
+        lines += [
+            f"true quality on {evaluation['n_episodes']} unrated episodes at evenly spread speeds",
+            f"{'  initial policy':<26}{initial['mean']:>10.2f}{'-':>10}   (± {initial['sem']:.2f} s.e.)",
+            f"{'  learned policy':<26}{evaluation['learned_policy_mean']:>10.2f}{'-':>10}",
+        ]
     header = f"{'each trial (seed)':<26}{'expected latent reward':>24}"
-    lines.append(header + (f"{'true quality':>18}" if has_truth else ""))
+    lines.append(header + (f"{'true quality':>18}" if has_truth else "")
+                 + (f"{'learned policy, evaluated':>28}" if evaluation else ""))
     for trial in summary["trials"]:
         row = f"{'  ' + str(trial['seed']):<26}{_first_to_last(trial['expected_reward']):>24}"
         if has_truth:
             row += f"{_first_to_last(trial['true_quality']):>18}"
+        if evaluation:
+            e = trial["learned_policy_evaluation"]
+            row += f"{e['mean']:>20.2f} ± {e['sem']:.2f}"
         lines.append(row)
     speed = summary.get("middle_speed", MIDDLE_SPEED)
     lines.append(f"{'learned mean a':<26}{'ours':>9}{'paper':>9}{'initial':>9} {'A (per m/s)':>12}{'paper':>9}"
@@ -281,6 +392,10 @@ def format_table(summary: dict) -> str:
     if has_truth:
         lines.append(f"true quality rose in every one of {n} trials: "
                      + _yes_or_count([t["true_quality"] for t in summary["trials"]]))
+    if evaluation:
+        start = evaluation["initial_policy"]["mean"]
+        lines.append(f"learned policy evaluated better than the initial one in every one of {n} trials: "
+                     + _yes_or_count([[start, t["learned_policy_evaluation"]["mean"]] for t in summary["trials"]]))
     return "\n".join(lines)
 
 
@@ -325,12 +440,18 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
     context = multiprocessing.get_context("spawn")
     with context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor:
         queue = manager.Queue()
-        trial = partial(one_trial, settings=settings, out_dir=str(out), progress_queue=queue, rater=args.rater)
+        n_eval = args.eval_episodes
+        trial = partial(one_trial, settings=settings, out_dir=str(out), progress_queue=queue, rater=args.rater,
+                        evaluation_episodes=n_eval)
         futures = [executor.submit(trial, s) for s in seeds]
-        done: dict[int, int] = {}
-        with tqdm(total=per_trial * len(seeds), unit="episode", desc="learning", disable=args.no_progress,
+        # Queued last, it runs when a worker has no trial left.
+        initial = executor.submit(evaluate_initial_policy, n_eval, rater=args.rater, progress_queue=queue) \
+            if n_eval else None
+        done: dict[int | str, int] = {}
+        total = (per_trial + n_eval) * len(seeds) + n_eval
+        with tqdm(total=total, unit="episode", desc="learning", disable=args.no_progress,
                   file=sys.stderr) as bar:
-            while not all(f.done() for f in futures) or not queue.empty():
+            while not all(f.done() for f in futures + ([initial] if initial else [])) or not queue.empty():
                 try:
                     trial_seed, n, _ = queue.get(timeout=0.2)
                 except queue_module.Empty:
@@ -338,7 +459,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
                 bar.update(n - done.get(trial_seed, 0))
                 done[trial_seed] = n
         results = [f.result() for f in futures]
-    summary = summarize(results, settings, args.rater)
+        initial_evaluation = initial.result() if initial else None
+    summary = summarize(results, settings, args.rater, initial_evaluation=initial_evaluation)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     from handover_tutorial import plots
 

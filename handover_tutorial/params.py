@@ -68,6 +68,12 @@ SPEED_MAX = 1.0
 PAPER_INITIAL_REWARD = 6.8
 PAPER_FINAL_REWARD = 8.0
 
+#: After learning, the experiment runs the initial and each learned policy on this many episodes that nobody
+#: rates, to measure their true quality (``learn --eval-episodes``; 0 skips it). With the seed below every
+#: policy meets the same people at the same speeds with the same exploration draws.
+EVALUATION_EPISODES = 50
+EVALUATION_SEED = 271828
+
 #: The paper's learned policy mean (Sec. 4.2, "The learned policy"), paper's units. x and z are "almost 100 N/m
 #: lower" than the initial 275 N/m; the paper gives no exact number for them.
 PAPER_LEARNED_MEAN = {

@@ -55,6 +55,17 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
         mean, low, high = confidence_band(np.array(values, dtype=float))
         ax.plot(E, mean, "-o", color=color, label=label, ms=3)
         ax.fill_between(E, low, high, color=color, alpha=0.2, lw=0)
+    evaluation = summary.get("evaluation")
+    if evaluation:
+        # The initial policy ran the first batch; the learned one would run the batch after the last update.
+        initial = evaluation["initial_policy"]
+        learned = np.array([[t["learned_policy_evaluation"]["mean"]] for t in trials])
+        mean, low, high = confidence_band(learned)
+        after = E[-1] + summary.get("settings", {}).get("batch", 0)
+        ax.errorbar([E[0]], [initial["mean"]], yerr=[[1.96 * initial["sem"]]], fmt="s", color="C2", ms=5,
+                    capsize=3)
+        ax.errorbar([after], mean, yerr=[mean - low, high - mean], fmt="s", color="C2", ms=5, capsize=3,
+                    label=f"true quality on {evaluation['n_episodes']} unrated episodes: initial, learned")
     if paper:
         ax.axhline(summary.get("paper", {}).get("initial_reward", 6.8), color="grey", ls=":", lw=1)
         ax.axhline(summary.get("paper", {}).get("final_reward", 8.0), color="grey", ls="--", lw=1,

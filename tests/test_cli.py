@@ -72,11 +72,16 @@ def test_gif_replay_is_written(tmp_path):
 def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     out = tmp_path / "run"
     result = run_cli("learn", "--trials", "2", "--updates", "2", "--first-batch", "4", "--batch", "3",
-                     "--samples", "100", "--workers", "2", "--no-progress", "--out", str(out))
+                     "--samples", "100", "--workers", "2", "--eval-episodes", "3", "--no-progress",
+                     "--out", str(out))
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["settings"]["trials"] == 2 and len(summary["trials"]) == 2
     assert [t["episodes"] for t in summary["trials"]] == [[4, 7], [4, 7]]
+    # The initial and both learned policies are measured on 3 unrated episodes of the real simulation.
+    assert summary["evaluation"]["initial_policy"]["n_episodes"] == 3
+    assert all(1.0 <= t["learned_policy_evaluation"]["mean"] <= 10.0 for t in summary["trials"])
+    assert "true quality on 3 unrated episodes" in result.stdout
     for name in ("learning_curve.png", "policy_parameters.png", "handover_forces.png",
                  "feedback_seed0.jsonl", "feedback_seed1.jsonl"):
         assert (out / name).stat().st_size > 0, name
@@ -93,6 +98,8 @@ def test_learn_refuses_bad_numbers():
     (["--epsilon", "nan"], "nan must be a finite number > 0"),
     (["--epsilon", "big"], "'big' is not a number"),
     (["--rater", "perfect"], "invalid choice: 'perfect'"),
+    (["--eval-episodes", "-1"], "-1 must be 0 or more"),
+    (["--eval-episodes", "many"], "'many' is not an integer"),
 ])
 def test_learn_refuses_a_bad_epsilon_or_rater(args, message):
     result = run_cli("learn", *args)

@@ -14,15 +14,19 @@ import pytest
 from handover_tutorial import params as P
 from handover_tutorial.experiment import (
     MIDDLE_SPEED,
+    evaluate_policy,
+    evaluation_speeds,
     format_table,
     gp_inputs,
     one_trial,
     run_experiment,
     shift_in_initial_std,
+    summarize,
 )
 from handover_tutorial.feedback.log import FeedbackLog
-from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS
+from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, true_quality
 from handover_tutorial.learn.loop import LoopSettings
+from handover_tutorial.learn.policy import LinearGaussianPolicy
 
 
 def synthetic_handover(episode_id, context, omega, seed):
@@ -96,6 +100,86 @@ def test_the_table_shows_every_trial_and_how_far_the_policy_moved():
     np.testing.assert_allclose(summary["learned_shift_in_initial_std"], expected)
     slope_row = next(line for line in table.splitlines() if line.lstrip().startswith("finger_slope"))
     assert f"ours {expected[P.NAMES.index('finger_slope')]:+5.1f}" in slope_row
+
+
+def test_evaluation_speeds_spread_evenly_over_the_contexts():
+    np.testing.assert_allclose(evaluation_speeds(3), [0.25, 0.55, 0.85])
+    assert evaluation_speeds(50).mean() == pytest.approx(0.55)
+    for bad in (0, -2):
+        with pytest.raises(ValueError, match=f"n_episodes = {bad}"):
+            evaluation_speeds(bad)
+
+
+def test_evaluating_a_policy_runs_unrated_episodes_with_common_random_numbers():
+    policy = LinearGaussianPolicy.initial()
+    calls = []
+
+    def runner(episode_id, context, omega, seed):
+        calls.append((episode_id, float(context[0]), seed))
+        return synthetic_handover(episode_id, context, omega, seed)
+
+    first = evaluate_policy(policy, 12, runner=runner)
+    assert [c[0] for c in calls] == list(range(12))
+    np.testing.assert_allclose([c[1] for c in calls], evaluation_speeds(12))
+    assert first["n_episodes"] == 12 and first["failures"] == 0
+    # The mean is the rater's true quality of exactly those episodes.
+    qualities = [true_quality(synthetic_handover(k, np.array([s]), w, seed)["metrics"], s)
+                 for (k, s, seed), w in zip(calls, policy.sample(evaluation_speeds(12)[:, None],
+                                                                 np.random.default_rng([first["seed"], 0])),
+                                            strict=True)]
+    assert first["mean"] == pytest.approx(np.mean(qualities))
+    assert first["sem"] == pytest.approx(np.std(qualities, ddof=1) / np.sqrt(12))
+    # Another policy meets the same people at the same speeds; the same seed repeats the evaluation.
+    a = P.INITIAL_MEAN.copy()
+    a[P.NAMES.index("stiffness_y")] = 700.0
+    stiffer = LinearGaussianPolicy(a, policy.A, policy.Sigma, policy.lower, policy.upper)
+    second = evaluate_policy(stiffer, 12, runner=runner)
+    assert [c[2] for c in calls[12:]] == [c[2] for c in calls[:12]]
+    assert second["mean"] > first["mean"]  # the synthetic handover is faster with a stiffer y
+    assert evaluate_policy(policy, 12, runner=synthetic_handover) == first
+    assert evaluate_policy(policy, 12, runner=synthetic_handover, seed=5) != first
+
+
+def test_the_experiment_evaluates_the_initial_and_every_learned_policy():
+    summary = run_experiment(2, 3, seed=30, settings=SHORT, runner=synthetic_handover, evaluation_episodes=10)
+    evaluation = summary["evaluation"]
+    initial = evaluate_policy(LinearGaussianPolicy.initial(), 10, runner=synthetic_handover)
+    assert evaluation["initial_policy"] == initial and evaluation["n_episodes"] == 10
+    learned = []
+    for trial in summary["trials"]:
+        policy = LinearGaussianPolicy.from_dict(trial["policies"][-1])
+        assert trial["learned_policy_evaluation"] == evaluate_policy(policy, 10, runner=synthetic_handover)
+        learned.append(trial["learned_policy_evaluation"]["mean"])
+    assert evaluation["learned_policy_mean"] == pytest.approx(np.mean(learned))
+    assert evaluation["better_in_every_trial"] == all(q > initial["mean"] for q in learned)
+    json.dumps(summary, allow_nan=False)
+    with ThreadPoolExecutor(2) as pool:  # on an executor the initial evaluation runs beside the trials
+        assert run_experiment(2, 3, seed=30, settings=SHORT, runner=synthetic_handover, evaluation_episodes=10,
+                              executor=pool) == summary
+    table = format_table(summary)
+    assert "true quality on 10 unrated episodes" in table
+    for trial in summary["trials"]:
+        row = next(line for line in table.splitlines() if line.split()[:1] == [str(trial["seed"])])
+        e = trial["learned_policy_evaluation"]
+        assert row.endswith(f"{e['mean']:.2f} ± {e['sem']:.2f}")
+    better = sum(q > initial["mean"] for q in learned)
+    assert ("learned policy evaluated better than the initial one in every one of 2 trials: "
+            + ("yes" if better == 2 else f"no ({better} of 2)")) in table
+    from handover_tutorial import plots
+
+    ax = plots.learning_curve(summary).axes[0]
+    assert any("10 unrated episodes" in t.get_text() for t in ax.get_legend().get_texts())
+    # Without it (the default of the Python function), the summary says so and the table has no such rows.
+    plain = run_experiment(1, 2, seed=30, settings=SHORT, runner=synthetic_handover)
+    assert plain["evaluation"] is None and "unrated" not in format_table(plain)
+    with pytest.raises(ValueError, match="evaluation_episodes = -1"):
+        run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, evaluation_episodes=-1)
+
+
+def test_a_summary_needs_every_evaluation_or_none():
+    result = one_trial(2, settings=SHORT, runner=synthetic_handover, evaluation_episodes=4)
+    with pytest.raises(ValueError, match="together"):
+        summarize([result], SHORT)
 
 
 def test_shift_in_initial_std():

@@ -99,6 +99,7 @@ class TrialResult:
     updates: list[UpdateRecord]
     policy: dict  # the final policy
     episodes: list[dict] = field(default_factory=list)  # id, context, omega, result summary, true quality
+    evaluation: dict | None = None  # the final policy measured on episodes nobody rated, when asked for
 
     def to_dict(self) -> dict:
         return {
@@ -106,6 +107,7 @@ class TrialResult:
             "updates": [u.to_dict() for u in self.updates],
             "policy": self.policy,
             "episodes": self.episodes,
+            "evaluation": self.evaluation,
         }
 
 
