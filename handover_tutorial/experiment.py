@@ -76,7 +76,7 @@ def evaluate_policy(policy: LinearGaussianPolicy, n_episodes: int = EVALUATION_E
 
     runner(episode_id, context, omega, seed) -> {"speed", "metrics"}; quality(metrics, speed) -> 1-10, the
     simulated rater's true quality by default; progress(done, total) after each episode.
-    Returns {"n_episodes", "mean", "sem", "failures", "seed"}.
+    Returns {"n_episodes", "mean", "sem" (its standard error, None for one episode), "failures", "seed"}.
     """
     speeds = evaluation_speeds(n_episodes)
     quality = quality or true_quality
@@ -91,7 +91,7 @@ def evaluate_policy(policy: LinearGaussianPolicy, n_episodes: int = EVALUATION_E
         if progress is not None:
             progress(k + 1, len(speeds))
     values = np.asarray(values)
-    sem = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+    sem = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else None
     return {"n_episodes": len(values), "mean": float(values.mean()), "sem": sem, "failures": int(failures),
             "seed": int(seed)}
 
@@ -360,7 +360,7 @@ def format_table(summary: dict) -> str:
         initial = evaluation["initial_policy"]
         lines += [
             f"true quality on {evaluation['n_episodes']} unrated episodes at evenly spread speeds",
-            f"{'  initial policy':<26}{initial['mean']:>10.2f}{'-':>10}   (± {initial['sem']:.2f} s.e.)",
+            f"{'  initial policy':<26}{initial['mean']:>10.2f}{'-':>10}   ({_plus_minus(initial['sem'])} s.e.)",
             f"{'  learned policy':<26}{evaluation['learned_policy_mean']:>10.2f}{'-':>10}",
         ]
     header = f"{'each trial (seed)':<26}{'expected latent reward':>24}"
@@ -372,7 +372,7 @@ def format_table(summary: dict) -> str:
             row += f"{_first_to_last(trial['true_quality']):>18}"
         if evaluation:
             e = trial["learned_policy_evaluation"]
-            row += f"{e['mean']:>20.2f} ± {e['sem']:.2f}"
+            row += f"{e['mean']:>20.2f} {_plus_minus(e['sem'])}"
         lines.append(row)
     speed = summary.get("middle_speed", MIDDLE_SPEED)
     lines.append(f"{'learned mean a':<26}{'ours':>9}{'paper':>9}{'initial':>9} {'A (per m/s)':>12}{'paper':>9}"
@@ -397,6 +397,10 @@ def format_table(summary: dict) -> str:
         lines.append(f"learned policy evaluated better than the initial one in every one of {n} trials: "
                      + _yes_or_count([[start, t["learned_policy_evaluation"]["mean"]] for t in summary["trials"]]))
     return "\n".join(lines)
+
+
+def _plus_minus(sem) -> str:
+    return "± -" if sem is None else f"± {sem:.2f}"
 
 
 def _first_to_last(curve) -> str:

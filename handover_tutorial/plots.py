@@ -62,8 +62,8 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
         learned = np.array([[t["learned_policy_evaluation"]["mean"]] for t in trials])
         mean, low, high = confidence_band(learned)
         after = E[-1] + summary.get("settings", {}).get("batch", 0)
-        ax.errorbar([E[0]], [initial["mean"]], yerr=[[1.96 * initial["sem"]]], fmt="s", color="C2", ms=5,
-                    capsize=3)
+        ax.errorbar([E[0]], [initial["mean"]], yerr=[[1.96 * (initial["sem"] or 0.0)]], fmt="s", color="C2",
+                    ms=5, capsize=3)
         ax.errorbar([after], mean, yerr=[mean - low, high - mean], fmt="s", color="C2", ms=5, capsize=3,
                     label=f"true quality on {evaluation['n_episodes']} unrated episodes: initial, learned")
     if paper:

@@ -162,6 +162,11 @@ def test_the_experiment_evaluates_the_initial_and_every_learned_policy():
         row = next(line for line in table.splitlines() if line.split()[:1] == [str(trial["seed"])])
         e = trial["learned_policy_evaluation"]
         assert row.endswith(f"{e['mean']:.2f} ± {e['sem']:.2f}")
+    # One episode has no standard error: the summary stays valid JSON and the table says so.
+    single = run_experiment(1, 2, seed=30, settings=SHORT, runner=synthetic_handover, evaluation_episodes=1)
+    assert single["evaluation"]["initial_policy"]["sem"] is None
+    json.dumps(single, allow_nan=False)
+    assert "(± - s.e.)" in format_table(single)
     better = sum(q > initial["mean"] for q in learned)
     assert ("learned policy evaluated better than the initial one in every one of 2 trials: "
             + ("yes" if better == 2 else f"no ({better} of 2)")) in table
@@ -169,6 +174,7 @@ def test_the_experiment_evaluates_the_initial_and_every_learned_policy():
 
     ax = plots.learning_curve(summary).axes[0]
     assert any("10 unrated episodes" in t.get_text() for t in ax.get_legend().get_texts())
+    plots.learning_curve(single)  # draws without an error bar
     # Without it (the default of the Python function), the summary says so and the table has no such rows.
     plain = run_experiment(1, 2, seed=30, settings=SHORT, runner=synthetic_handover)
     assert plain["evaluation"] is None and "unrated" not in format_table(plain)
