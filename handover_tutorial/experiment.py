@@ -19,7 +19,7 @@ import multiprocessing
 import pathlib
 import queue as queue_module
 import sys
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from functools import partial
 
@@ -69,7 +69,7 @@ def evaluate_policy(policy: LinearGaussianPolicy, n_episodes: int = EVALUATION_E
     """A policy's true quality, measured on ``n_episodes`` new episodes that nobody rates.
 
     The newest batch of a trial (10 episodes at random speeds with random people) reads the true quality with
-    a standard error of 0.1-0.3, and the policy after the last update never runs in the trial at all. This runs
+    a standard error of about 0.2-0.3, and the policy after the last update never runs in the trial at all. This runs
     that policy (its samples, exploration included, as a batch would) at :func:`evaluation_speeds`; ``seed``
     fixes the people and the exploration draws, so two policies evaluated with the same seed meet the same
     people at the same speeds (common random numbers) and their difference is not a difference of draws.
@@ -439,32 +439,27 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         return 2
     settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
                             n_artificial=args.samples, epsilon=args.epsilon)
-    per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1)
-    seeds = [args.seed + k for k in range(args.trials)]
+    n_eval = args.eval_episodes
+    per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1) + n_eval
     context = multiprocessing.get_context("spawn")
-    with context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor:
+    with (context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor,
+          ThreadPoolExecutor(1) as background):
         queue = manager.Queue()
-        n_eval = args.eval_episodes
-        trial = partial(one_trial, settings=settings, out_dir=str(out), progress_queue=queue, rater=args.rater,
-                        evaluation_episodes=n_eval)
-        futures = [executor.submit(trial, s) for s in seeds]
-        # Queued last, it runs when a worker has no trial left.
-        initial = executor.submit(evaluate_initial_policy, n_eval, rater=args.rater, progress_queue=queue) \
-            if n_eval else None
+        # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
+        job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
+                                executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
+                                evaluation_episodes=n_eval)
         done: dict[int | str, int] = {}
-        total = (per_trial + n_eval) * len(seeds) + n_eval
-        with tqdm(total=total, unit="episode", desc="learning", disable=args.no_progress,
-                  file=sys.stderr) as bar:
-            while not all(f.done() for f in futures + ([initial] if initial else [])) or not queue.empty():
+        with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
+                  disable=args.no_progress, file=sys.stderr) as bar:
+            while not job.done() or not queue.empty():
                 try:
-                    trial_seed, n, _ = queue.get(timeout=0.2)
+                    key, n, _ = queue.get(timeout=0.2)
                 except queue_module.Empty:
                     continue
-                bar.update(n - done.get(trial_seed, 0))
-                done[trial_seed] = n
-        results = [f.result() for f in futures]
-        initial_evaluation = initial.result() if initial else None
-    summary = summarize(results, settings, args.rater, initial_evaluation=initial_evaluation)
+                bar.update(n - done.get(key, 0))
+                done[key] = n
+        summary = job.result()
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     from handover_tutorial import plots
 
