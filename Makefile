@@ -50,6 +50,7 @@ bench: install
 	OMP_NUM_THREADS=1 $(PY) bench/creps.py
 	OMP_NUM_THREADS=1 $(PY) bench/trial.py
 	OMP_NUM_THREADS=1 $(PY) bench/policies.py
+	OMP_NUM_THREADS=1 $(PY) bench/landscape.py
 	OMP_NUM_THREADS=1 $(PY) bench/feedback_value.py
 
 clean:
