@@ -19,11 +19,10 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-import argparse  # noqa: E402
 from concurrent.futures import ProcessPoolExecutor  # noqa: E402
 
 import numpy as np  # noqa: E402
-from results_file import write_results  # noqa: E402
+from results_file import vector_benchmark_options, write_results  # noqa: E402
 
 from handover_tutorial import params as P  # noqa: E402
 from handover_tutorial.feedback.rater import true_quality  # noqa: E402
@@ -54,12 +53,7 @@ def _episode(job) -> float:
 
 
 def main() -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=12, help="episodes per speed and vector (default 12)")
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    args = parser.parse_args()
-    if args.seeds < 1 or args.workers < 1:
-        parser.error(f"--seeds = {args.seeds} and --workers = {args.workers} must be >= 1")
+    args = vector_benchmark_options(__doc__)
     grid = vectors()
     centre = STEPS.index(0.0)
     # The initial mean is the same vector for every parameter: run it once.

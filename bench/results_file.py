@@ -1,7 +1,9 @@
-"""Where every benchmark writes its figures: bench/results/<name>.json (shared by the bench scripts)."""
+"""Shared by the bench scripts: where every benchmark writes its figures (bench/results/<name>.json), and the
+options of the benchmarks that run fixed parameter vectors."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -15,3 +17,18 @@ def write_results(name: str, figures: dict) -> Path:
     path.write_text(json.dumps(figures, indent=2) + "\n")
     print(f"  written to bench/results/{path.name}")
     return path
+
+
+def vector_benchmark_options(doc: str, default_seeds: int = 12) -> argparse.Namespace:
+    """Parse ``--seeds`` (episodes per speed and vector) and ``--workers`` (processes), both at least 1.
+
+    doc: the script's docstring (its first line describes the script in ``--help``).
+    """
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=default_seeds,
+                        help=f"episodes per speed and vector (default {default_seeds})")
+    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    args = parser.parse_args()
+    if args.seeds < 1 or args.workers < 1:
+        parser.error(f"--seeds = {args.seeds} and --workers = {args.workers} must be >= 1")
+    return args
