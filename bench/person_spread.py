@@ -7,10 +7,9 @@ with the two metrics that carry most of that spread:
 
 - the handover time: its median, its spread, and the share of handovers slower than 0.8 s. Where that share
   is neither 0 nor 1, the episodes fall into two groups at one speed: quick handovers and slow drags, in which
-  the person drags the bottle out of fingers that still grip it, their pull levelling off near the force at
-  which the finger law's grip becomes minimal (1.9 times the weight,
-  ``sim.grip.FingerLaw.minimal_grip_force``). The script also prints how the handover times differ between
-  touches at which the robot hand was at rest and touches at which it was still coming towards the person;
+  the person drags the bottle out of fingers that still grip it. The script also prints how the handover
+  times differ between touches at which the robot hand was at rest and touches at which it was still coming
+  towards the person;
 - the peak force rate, as the package measures it and after a running median over 3 samples of the 200 Hz
   wrist record. The median removes a rise and fall within one control period (5 ms), the impulse of contact
   points appearing or vanishing in a rigid-body solver, and keeps every change that lasts two periods or more.
