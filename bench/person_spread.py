@@ -78,6 +78,8 @@ def _spread(x: np.ndarray) -> float:
 
 def main() -> dict:
     args = vector_benchmark_options(__doc__, default_seeds=12)
+    if args.seeds < 2:
+        raise SystemExit(f"--seeds = {args.seeds}: a spread between people needs at least 2 people per speed")
     jobs = [(s, 5000 + k) for s in SPEEDS for k in range(args.seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
         out = np.array(list(pool.map(_episode, jobs, chunksize=4)), dtype=float)
