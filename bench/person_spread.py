@@ -76,6 +76,17 @@ def _spread(x: np.ndarray) -> float:
     return float(x.std(ddof=1)) if x.size > 1 else float("nan")
 
 
+def _handover_group(t: np.ndarray, selected: np.ndarray) -> dict:
+    """Share of all handovers (successful ones, finite t) in the group, its median time and share of slow drags."""
+    done = np.isfinite(t)
+    group = t[done & selected]
+    return {
+        "share_of_handovers": float(group.size / done.sum()),
+        "median_handover_time": float(np.median(group)) if group.size else None,
+        "share_slower_than_slow": float((group > SLOW).mean()) if group.size else None,
+    }
+
+
 def main() -> dict:
     args = vector_benchmark_options(__doc__, default_seeds=12)
     if args.seeds < 2:
@@ -120,7 +131,11 @@ def main() -> dict:
     def mean_of(key: str) -> float:
         return float(np.nanmean([r[key] for r in rows]))
 
-    two_groups = [r["speed"] for r in rows if r["share_slower_than_slow"] not in (None, 0.0, 1.0)]
+    # The speeds at which some handovers were quick and others slow drags (by index into SPEEDS).
+    mixed = [i for i, r in enumerate(rows) if r["share_slower_than_slow"] not in (None, 0.0, 1.0)]
+    two_groups = [SPEEDS[i] for i in mixed]
+    spread_q = np.array([r["true_quality_spread"] for r in rows])
+    elsewhere = np.setdiff1d(np.arange(len(SPEEDS)), mixed)
     overall = {
         "mean_true_quality": float(q.mean()),
         # Spreads: the mean over speeds of the spread between people at one speed.
@@ -131,14 +146,11 @@ def main() -> dict:
         "share_peak_force_rate_set_by_one_sample": float(one_sample.mean()),
         "share_slower_than_slow": float((t[np.isfinite(t)] > SLOW).mean()),
         "speeds_with_quick_and_slow_handovers": two_groups,
-        "true_quality_spread_where_quick_and_slow": float(np.mean([r["true_quality_spread"] for r in rows
-                                                                   if r["speed"] in two_groups]))
-        if two_groups else None,
-        "true_quality_range_where_quick_and_slow": [float(q[[SPEEDS.index(s) for s in two_groups]].min()),
-                                                    float(q[[SPEEDS.index(s) for s in two_groups]].max())]
-        if two_groups else None,
-        "true_quality_spread_elsewhere": float(np.mean([r["true_quality_spread"] for r in rows
-                                                        if r["speed"] not in two_groups])),
+        "true_quality_spread_where_quick_and_slow": float(spread_q[mixed].mean()) if mixed else None,
+        "true_quality_range_where_quick_and_slow": [float(q[mixed].min()), float(q[mixed].max())] if mixed else None,
+        "true_quality_spread_elsewhere": float(spread_q[elsewhere].mean()),
+        "robot_at_rest_at_touch": _handover_group(t, approach < AT_REST),
+        "robot_moving_towards_person_at_touch": _handover_group(t, approach >= AT_REST),
     }
     print(f"over all speeds: quality {overall['mean_true_quality']:.2f}, spread between people "
           f"{overall['true_quality_spread']:.2f} ({overall['true_quality_spread_without_one_sample_impulses']:.2f} "
@@ -150,18 +162,6 @@ def main() -> dict:
         low, high = overall["true_quality_range_where_quick_and_slow"]
         print(f"quality spread at those speeds {overall['true_quality_spread_where_quick_and_slow']:.2f} "
               f"(from {low:.2f} to {high:.2f}), at the others {overall['true_quality_spread_elsewhere']:.2f}")
-    at_rest = np.isfinite(t) & (approach < AT_REST)
-    moving = np.isfinite(t) & (approach >= AT_REST)
-    overall["robot_at_rest_at_touch"] = {
-        "share_of_handovers": float(at_rest.sum() / np.isfinite(t).sum()),
-        "median_handover_time": float(np.median(t[at_rest])) if at_rest.any() else None,
-        "share_slower_than_slow": float((t[at_rest] > SLOW).mean()) if at_rest.any() else None,
-    }
-    overall["robot_moving_towards_person_at_touch"] = {
-        "share_of_handovers": float(moving.sum() / np.isfinite(t).sum()),
-        "median_handover_time": float(np.median(t[moving])) if moving.any() else None,
-        "share_slower_than_slow": float((t[moving] > SLOW).mean()) if moving.any() else None,
-    }
     for label, key in (("at rest (below", "robot_at_rest_at_touch"),
                        ("moving towards the person (at least", "robot_moving_towards_person_at_touch")):
         g = overall[key]
