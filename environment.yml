@@ -13,6 +13,7 @@ dependencies:
   - matplotlib>=3.8
   - tqdm>=4.66
   - pillow>=10
+  - threadpoolctl>=3.1
   # notebooks
   - ipywidgets>=8.1
   - jupyterlab>=4.1

@@ -6,6 +6,7 @@ from functools import partial
 import numpy as np
 import pytest
 from scipy.stats import norm
+from threadpoolctl import threadpool_limits
 
 from handover_tutorial.feedback.records import Preference, Rating
 from handover_tutorial.learn.loop import LearningLoop, LoopSettings, run_trial, run_trials
@@ -87,6 +88,18 @@ def test_same_seed_same_trial_and_executor_matches_sequential():
     for a, b in zip(sequential, parallel, strict=True):
         assert a.to_dict() == b.to_dict()
     assert sequential[0].to_dict() != sequential[1].to_dict()
+
+
+def test_a_trial_does_not_depend_on_how_many_blas_threads_the_caller_allows():
+    # With 150 episodes a multi-threaded BLAS splits the GP's matrix work by the thread count and changes the
+    # last bits of the policy, which the contact physics would turn into different episodes.
+    settings = LoopSettings(n_updates=2, first_batch=150, batch=10, n_artificial=300, context_low=0.0,
+                            context_high=1.0, gp_restarts=1)
+    with threadpool_limits(limits=1):
+        one = toy_trial(4, settings).to_dict()
+    with threadpool_limits(limits=2):
+        two = toy_trial(4, settings).to_dict()
+    assert one == two
 
 
 def test_step_by_step_use_guards_its_order():

@@ -15,6 +15,12 @@ The loop is written twice over the same state, so that a person can be the rater
   :func:`run_trials` runs several trials on any :class:`concurrent.futures.Executor`.
 
 No simulator is imported here: the episode runner, the rater and the input scaling come from the caller.
+
+Each update runs its linear algebra on one BLAS thread. A multi-threaded BLAS splits the GP's larger matrix
+products and factorisations (the 130 episodes of the paper's last update already) differently for each thread
+count, which changes the last bits of the new policy; the contact physics turns a one-bit change of ω into a
+different episode, so the same seed would give a different trial on a machine with more cores. One thread gives
+the same trial whatever the machine's core count (the CPU type and the BLAS build still matter, see the README).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, to_gp_data
 from handover_tutorial.learn.creps import creps_update
@@ -234,12 +241,18 @@ class LearningLoop:
         return gp
 
     def update(self) -> UpdateRecord:
-        """Fit the GP, measure the newest batch, and update π with C-REPS on Q artificial samples."""
+        """Fit the GP, measure the newest batch, and update π with C-REPS on Q artificial samples.
+
+        Runs on one BLAS thread, so that the result does not depend on the machine's core count (module doc)."""
         if not self.batch_complete:
             need = self.settings.batch_size(self.update_index) - (self.n_episodes - self._batch_start)
             raise RuntimeError(f"the batch is not complete yet: {need} more episode(s) to run")
         if self.done:
             raise RuntimeError("the trial is finished")
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._update()
+
+    def _update(self) -> UpdateRecord:
         settings = self.settings
         gp = self.fit_reward()
         newest = slice(self._batch_start, self.n_episodes)
