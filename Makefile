@@ -53,6 +53,7 @@ bench: install
 	OMP_NUM_THREADS=1 $(PY) bench/landscape.py
 	OMP_NUM_THREADS=1 $(PY) bench/feedback_value.py
 	OMP_NUM_THREADS=1 $(PY) bench/person_spread.py
+	OMP_NUM_THREADS=1 $(PY) bench/premature_slip.py
 
 clean:
 	rm -rf build runs .pytest_cache

@@ -10,6 +10,7 @@ from handover_tutorial.sim import human, run_episode
 from handover_tutorial.sim.episode import CONTACT_STOP
 from handover_tutorial.sim.fidelity import FAILURES
 from handover_tutorial.sim.human import SLOW_DISTANCE, Person
+from handover_tutorial.sim.metrics import premature_slip
 from handover_tutorial.sim.record import OUTCOMES, Episode
 
 
@@ -170,3 +171,14 @@ def test_a_person_who_aims_off_centre_still_takes_the_bottle_with_a_firm_grasp()
         pinched.append(run_episode(None, 0.55, seed=seed, person=person, firm_grasp=False).outcome)
     assert firm == ["success"] * 3
     assert pinched.count("no_release") >= 2, pinched
+
+
+def test_a_minimal_grip_lets_a_fast_hand_shove_the_bottle_through_the_fingers_before_it_holds_it():
+    # What the rater does not see (README, "What a gentle finger law does to the bottle"): with slope 0 the
+    # fingers keep the minimal grip, and the palm of a fast hand pushes the bottle centimetres through them
+    # before the person's own grip has built; the paper's initial slope holds it in place.
+    omega = params.INITIAL_MEAN.copy()
+    initial = premature_slip(run_episode(omega, speed=0.9, seed=3))
+    omega[params.NAMES.index("finger_slope")] = 0.0
+    minimal = premature_slip(run_episode(omega, speed=0.9, seed=3))
+    assert minimal > 0.03 and initial < 0.005, (minimal, initial)

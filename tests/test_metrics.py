@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from handover_tutorial.sim.metrics import compute_metrics, resample
+from handover_tutorial.sim.metrics import compute_metrics, resample, slip_in_hand
 from handover_tutorial.sim.record import Metrics
 
 BIN = 1.0 / 50.0  # the real sensor log's sample period
@@ -166,3 +166,37 @@ def test_release_outside_the_record_and_unknown_outcomes_raise():
         compute_metrics(time, force, torque, 5.0, "success")
     with pytest.raises(ValueError, match="outcome"):
         compute_metrics(time, force, torque, 0.9, "great")
+
+
+def _turning_hand(n=101, turn=math.pi / 2):
+    """A hand that turns about z by `turn` over 1 s while it moves along x: (time, hand_pos, hand_orn)."""
+    from scipy.spatial.transform import Rotation
+
+    time = np.linspace(0.0, 1.0, n)
+    hand_pos = np.column_stack([0.5 * time, np.zeros(n), np.full(n, 1.0)])
+    rot = Rotation.from_euler("z", turn * time[:, None])
+    return time, hand_pos, rot.as_quat(), rot
+
+
+def test_slip_in_hand_follows_the_hand_and_sees_only_motion_within_it():
+    time, hand_pos, hand_orn, rot = _turning_hand()
+    offset = np.array([0.0, 0.0, -0.1])  # the bottle hangs 10 cm below the hand
+    carried = hand_pos + rot.apply(offset)
+    # Carried along: the bottle moves and turns in the world, not in the hand.
+    assert slip_in_hand(time, hand_pos, hand_orn, carried, 0.0, 1.0) == pytest.approx(0.0, abs=1e-12)
+    # Sliding 12 mm along the hand's own x between 0.4 s and 0.6 s, while the hand turns.
+    slide = np.clip((time - 0.4) / 0.2, 0.0, 1.0)[:, None] * np.array([0.012, 0.0, 0.0])
+    sliding = hand_pos + rot.apply(offset + slide)
+    assert slip_in_hand(time, hand_pos, hand_orn, sliding, 0.0, 1.0) == pytest.approx(0.012)
+    assert slip_in_hand(time, hand_pos, hand_orn, sliding, 0.0, 0.3) == pytest.approx(0.0, abs=1e-12)
+    assert slip_in_hand(time, hand_pos, hand_orn, sliding, 0.5, 1.0) == pytest.approx(0.0066, abs=1e-9)  # from 0.49 s
+
+
+def test_slip_in_hand_is_nan_without_a_touch_and_refuses_bad_input():
+    time, hand_pos, hand_orn, _ = _turning_hand()
+    assert math.isnan(slip_in_hand(time, hand_pos, hand_orn, hand_pos, None, None))
+    assert math.isnan(slip_in_hand(time, hand_pos, hand_orn, hand_pos, float("nan"), 1.0))
+    with pytest.raises(ValueError, match="end = 0.2 s"):
+        slip_in_hand(time, hand_pos, hand_orn, hand_pos, 0.5, 0.2)
+    with pytest.raises(ValueError, match="hand_orn"):
+        slip_in_hand(time, hand_pos, hand_orn[:, :3], hand_pos, 0.0, 1.0)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from handover_tutorial.sim.record import Metrics
 
@@ -146,6 +147,46 @@ def contact_start_bin(force_mag: np.ndarray, peak: int, threshold: float = CONTA
         return None
     below = np.flatnonzero(force_mag[:peak] <= threshold)
     return int(below[-1]) + 1 if below.size else 0
+
+
+def slip_in_hand(time, hand_pos, hand_orn, bottle_pos, start: float | None, end: float | None) -> float:
+    """How far (m) the bottle moved in the robot's hand between two times: the largest displacement of the
+    bottle's centre relative to the hand, in the hand's own frame, from the last sample before ``start`` to the
+    first sample at or after ``end``.
+
+    time (T,) s; hand_pos (T, 3) m and hand_orn (T, 4) PyBullet quaternions (x, y, z, w) of the robot hand;
+    bottle_pos (T, 3) m. NaN when ``start`` or ``end`` is None or NaN (no touch). Not one of the paper's
+    metrics, and the simulated rater does not use it: :func:`premature_slip` measures with it how far the person
+    shoves the bottle through the robot's fingers before they hold it.
+    """
+    time = _check_time(time)
+    hand_pos = _check_series(hand_pos, time, "hand_pos")
+    bottle_pos = _check_series(bottle_pos, time, "bottle_pos")
+    hand_orn = np.asarray(hand_orn, dtype=float)
+    if hand_orn.shape != (time.shape[0], 4) or not np.all(np.isfinite(hand_orn)):
+        raise ValueError(f"hand_orn must be finite quaternions of shape ({time.shape[0]}, 4); got {hand_orn.shape}")
+    if start is None or end is None or not (math.isfinite(start) and math.isfinite(end)):
+        return float("nan")
+    if end < start:
+        raise ValueError(f"end = {end} s must not come before start = {start} s")
+    first = max(int(np.searchsorted(time, start)) - 1, 0)
+    last = min(int(np.searchsorted(time, end)), time.shape[0] - 1)
+    window = slice(first, last + 1)
+    in_hand = Rotation.from_quat(hand_orn[window]).inv().apply(bottle_pos[window] - hand_pos[window])
+    return float(np.max(np.linalg.norm(in_hand - in_hand[0], axis=1)))
+
+
+def premature_slip(episode) -> float:
+    """How far (m) the bottle slid in the robot's fingers from the person's first touch until their grip had
+    built (their fingers' touch plus the person's closing time): the bottle shoved out of the robot's hand before
+    the person holds it. NaN without a touch; from the touch to the end of the record when the fingers never
+    touched. episode: an :class:`~handover_tutorial.sim.record.Episode` from ``run_episode``.
+    """
+    extra = episode.extra
+    touch, grip = extra.get("contact_time"), extra.get("grip_time")
+    end = episode.time[-1] if grip is None else min(grip + extra["person"]["close_time"], episode.time[-1])
+    return slip_in_hand(episode.time, episode.robot_hand_pos, episode.robot_hand_orn, episode.bottle_pos,
+                        touch, None if touch is None else end)
 
 
 def _check_time(time) -> np.ndarray:
