@@ -150,9 +150,9 @@ def contact_start_bin(force_mag: np.ndarray, peak: int, threshold: float = CONTA
 
 
 def slip_in_hand(time, hand_pos, hand_orn, bottle_pos, start: float | None, end: float | None) -> float:
-    """How far (m) the bottle moved in the robot's hand between two times: the largest displacement of the
-    bottle's centre relative to the hand, in the hand's own frame, from the last sample before ``start`` to the
-    first sample at or after ``end``.
+    """How far (m) the bottle moved in the robot's hand between two times: the largest distance, in the hand's
+    own frame, between the bottle's centre at the last sample before ``start`` and at any later sample up to the
+    first one at or after ``end``.
 
     time (T,) s; hand_pos (T, 3) m and hand_orn (T, 4) PyBullet quaternions (x, y, z, w) of the robot hand;
     bottle_pos (T, 3) m. NaN when ``start`` or ``end`` is None or NaN (no touch). Not one of the paper's
