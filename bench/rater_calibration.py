@@ -3,7 +3,9 @@
 The authors' person rated the hand-tuned initial policy about 6.8 on average (Sec. 4.2); the rater's one scale
 constant (``RaterTaste.sensitivity``) is set so that ours does the same. This draws episodes from the initial
 policy π(ω|s) over contexts s ~ U(0.1, 1.0), runs them in the simulator and prints the mean true quality overall
-and per speed band, with the outcomes. Writes bench/results/rater_calibration.json.
+and per speed band, with the outcomes; then the mean under the taste of the "firm" rater, who also minds
+premature slip (``FIRM_TASTE``), whose own scale constant is set the same way. Writes
+bench/results/rater_calibration.json.
 
 Run: ``.venv/bin/python bench/rater_calibration.py [--episodes N] [--seed S]``.
 """
@@ -22,7 +24,7 @@ import numpy as np  # noqa: E402
 from results_file import write_results  # noqa: E402
 
 from handover_tutorial.experiment import PAPER_INITIAL_REWARD  # noqa: E402
-from handover_tutorial.feedback.rater import RaterTaste, true_quality  # noqa: E402
+from handover_tutorial.feedback.rater import FIRM_TASTE, RaterTaste, true_quality  # noqa: E402
 from handover_tutorial.learn.policy import LinearGaussianPolicy  # noqa: E402
 from handover_tutorial.sim.episode import run_episode  # noqa: E402
 
@@ -36,15 +38,16 @@ def main() -> dict:
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     policy = LinearGaussianPolicy.initial()
-    speeds, qualities, outcomes = [], [], []
+    speeds, qualities, firm, outcomes = [], [], [], []
     for _ in range(args.episodes):
         s = float(rng.uniform(0.1, 1.0))
         omega = policy.sample(np.array([[s]]), rng)[0]
         episode = run_episode(omega, s, seed=int(rng.integers(2**31)))
         speeds.append(s)
         qualities.append(true_quality(episode.metrics, s))
+        firm.append(true_quality(episode.metrics, s, FIRM_TASTE))
         outcomes.append(episode.metrics.outcome)
-    speeds, qualities = np.array(speeds), np.array(qualities)
+    speeds, qualities, firm = np.array(speeds), np.array(qualities), np.array(firm)
     bands = {}
     for lo, hi in BANDS:
         sel = (speeds >= lo) & (speeds <= hi)
@@ -57,12 +60,15 @@ def main() -> dict:
         "ours_over_paper": float(qualities.mean() / PAPER_INITIAL_REWARD),
         "by_speed": bands,
         "outcomes": dict(Counter(outcomes)),
+        "firm": {"sensitivity": FIRM_TASTE.sensitivity, "mean_true_quality": float(firm.mean())},
     }
     print(f"initial policy, {args.episodes} episodes: mean true quality {figures['mean_true_quality']:.2f} "
           f"(paper's rater: {PAPER_INITIAL_REWARD}; ratio {figures['ours_over_paper']:.2f})")
     for band, value in bands.items():
         print(f"  {band:<12} {value:.2f}")
     print(f"  outcomes: {figures['outcomes']}")
+    print(f"the \"firm\" rater (minds premature slip; sensitivity {FIRM_TASTE.sensitivity}): mean true quality "
+          f"{firm.mean():.2f} on the same episodes")
     write_results("rater_calibration", figures)
     return figures
 

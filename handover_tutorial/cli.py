@@ -144,7 +144,7 @@ def _episode(args: argparse.Namespace) -> int:
         for p, value in zip(P.PARAMETERS, omega, strict=True):
             print(f"  {p.name:<14} {value:>8g} {p.unit}")
         units = {"handover_time": "s", "peak_force": "N", "peak_torque": "Nm", "peak_force_rate": "N/s",
-                 "time_to_peak_force": "s"}
+                 "time_to_peak_force": "s", "premature_slip": "m"}
         for key, value in metrics.items():
             shown = "-" if value is None else (f"{value:.3f}" if isinstance(value, float) else value)
             print(f"{key:<20} {shown} {units.get(key, '')}".rstrip())

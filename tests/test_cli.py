@@ -22,6 +22,7 @@ def test_episode_json_is_one_object_on_one_line():
     data = json.loads(lines[0])
     for key in ("handover_time", "peak_force", "peak_torque", "peak_force_rate", "time_to_peak_force"):
         assert key in data
+    assert 0.0 <= data["premature_slip"] < 0.005  # m: the initial policy holds the bottle until the person does
     assert data["outcome"] in OUTCOMES
     assert data["params"]["stiffness_y"] == 450.0 and data["speed"] == 0.5
 

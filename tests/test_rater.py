@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from handover_tutorial.feedback.rater import RaterTaste, SimulatedRater, true_quality
+from handover_tutorial.feedback.rater import FIRM_TASTE, RaterTaste, SimulatedRater, true_quality
 from handover_tutorial.feedback.records import Preference, Rating, Same
 from handover_tutorial.params import PAPER_INITIAL_REWARD
 from handover_tutorial.sim.record import Metrics
@@ -250,5 +250,22 @@ def test_the_exact_rater_rates_every_episode_with_its_rounded_true_quality():
         previous = (i, m, s)
     noisy = SimulatedRater.of_kind("noisy", 4)
     assert (noisy.sigma_rating, noisy.absolute_low, noisy.absolute_high) == (0.7, 3.0, 8.0)  # the defaults
-    with pytest.raises(ValueError, match="'perfect' is not one of noisy, exact"):
+    with pytest.raises(ValueError, match="'perfect' is not one of noisy, exact, firm"):
         SimulatedRater.of_kind("perfect", 4)
+
+
+def test_only_the_firm_rater_minds_a_bottle_pushed_through_the_robots_fingers():
+    held, shoved = dict(TYPICAL, premature_slip=0.001), dict(TYPICAL, premature_slip=0.07)
+    # The paper's person (the default taste) scores the paper's metrics only, with or without the slip.
+    assert true_quality(shoved, MID_SPEED) == true_quality(held, MID_SPEED) == true_quality(TYPICAL, MID_SPEED)
+    # The firm person hardly notices the grip settling, and counts 7 cm through loosened fingers as nearly a drop.
+    none = dict(TYPICAL, premature_slip=0.0)
+    assert true_quality(held, MID_SPEED, FIRM_TASTE) == pytest.approx(true_quality(none, MID_SPEED, FIRM_TASTE),
+                                                                      abs=0.05)
+    assert true_quality(shoved, MID_SPEED, FIRM_TASTE) < 3.0
+    firm = SimulatedRater.of_kind("firm", 4)
+    assert firm.taste == FIRM_TASTE and firm.sigma_rating == SimulatedRater.of_kind("noisy", 4).sigma_rating
+    assert SimulatedRater.of_kind("firm", 4, taste=RaterTaste()).taste == RaterTaste()
+    # A record without the slip (e.g. a log written before it was measured) is refused, naming the metric.
+    with pytest.raises(ValueError, match="premature_slip = None"):
+        true_quality(TYPICAL, MID_SPEED, FIRM_TASTE)

@@ -293,7 +293,7 @@ def test_gif_rejects_bad_frames():
 
 
 def test_metrics_table_shows_missing_values_as_a_dash():
-    metrics = Metrics(float("nan"), 50.0, 5.0, 200.0, float("nan"), "drop")
+    metrics = Metrics(float("nan"), 50.0, 5.0, 200.0, float("nan"), "drop")  # premature slip unknown too
     table = metrics_table_html(metrics, 0.4)
-    assert table.count("–") == 2
+    assert table.count("–") == 3
     assert "drop" in table and "0.40" in table

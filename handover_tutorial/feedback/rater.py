@@ -19,6 +19,10 @@ weights follow the paper's observations and the authors' 44 real trials; one sca
 6.8, as the authors' person rated it. With it, the authors' median real trial (0.56 s, 39.4 N, ~250 N/s,
 ~5.5 Nm) scores about 6.9 at a middle speed (0.55 m/s), 7.4 at 0.4 m/s, and an excellent one (0.5 s, 25 N,
 150 N/s, 4 Nm) about 8.9. The time to the force peak is not used: in those trials it follows the handover time.
+
+Not in the paper: the "firm" rater (:data:`FIRM_TASTE`) also minds the premature slip, a bottle pushed through
+the robot's loosened fingers before the person's grip has built (``sim.metrics.premature_slip``), which the
+paper's metrics cannot show (README, "What a gentle finger law does to the bottle").
 """
 
 from __future__ import annotations
@@ -75,6 +79,13 @@ class RaterTaste:
     # policy's episodes in our simulator average that at 0.98 (bench/rater_calibration.py measures it). The
     # weights above keep the relative importance the paper describes; this one constant sets the scale.
     sensitivity: float = 0.98
+    # Premature slip (m): how far the person's palm pushed the bottle through the robot's fingers before their
+    # own grip had built (sim.metrics.premature_slip). The paper's metrics do not contain it, and the paper's
+    # person is modelled without it (weight 0). A person who minds it (RATER_KINDS "firm", FIRM_TASTE) counts a
+    # bottle shoved 7 cm through loosened fingers as nearly a drop.
+    slip_ok: float = 0.005  # m: a few millimetres are the grip settling
+    slip_weight: float = 0.0  # 1/m
+    slip_width: float = 0.002  # m
     # Failures, on the 1-10 scale.
     quality_drop: float = 1.0
     quality_no_release: float = 1.5
@@ -157,6 +168,9 @@ def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = R
         * _softplus_hinge(rate, taste.rate_ok, taste.rate_width)
         + taste.torque_weight * _softplus_hinge(torque, taste.torque_ok, taste.torque_width)
     )
+    if taste.slip_weight > 0:
+        slip = _metric(metrics, "premature_slip")
+        penalty += taste.slip_weight * _softplus_hinge(slip, taste.slip_ok, taste.slip_width)
     return float(1.0 + 9.0 * math.exp(-taste.sensitivity * penalty))
 
 
@@ -167,8 +181,15 @@ RATER_DESCRIPTIONS = {
     "noisy": "absolute ratings mostly for very good or very bad handovers, otherwise a noisy preference against "
              "the previous one: the paper's kind of feedback",
     "exact": "every episode rated with its true quality, rounded to the 1-10 scale: not the paper's feedback",
+    "firm": "the paper's kind of feedback from a person who also minds a bottle pushed through the robot's "
+            "loosened fingers before they hold it (premature slip beyond 5 mm): not the paper's rater",
 }
 RATER_KINDS = tuple(RATER_DESCRIPTIONS)
+
+#: The taste of the "firm" rater: the paper's person's, plus a penalty on premature slip beyond 5 mm (a slip of
+#: 7 cm alone brings a handover down to about 2.6, nearly a drop), with its own scale constant so that the paper's
+#: initial policy still averages about 6.8 (bench/rater_calibration.py prints both).
+FIRM_TASTE = RaterTaste(slip_weight=30.0, sensitivity=0.88)
 
 
 class SimulatedRater:
@@ -221,13 +242,16 @@ class SimulatedRater:
         self.same_threshold = float(same_threshold)
 
     @classmethod
-    def of_kind(cls, kind: str, seed: int | np.random.Generator, taste: RaterTaste = RaterTaste()) -> SimulatedRater:
+    def of_kind(cls, kind: str, seed: int | np.random.Generator, taste: RaterTaste | None = None) -> SimulatedRater:
         """A rater of one of :data:`RATER_KINDS`: ``"noisy"`` has the defaults; ``"exact"`` gives every episode an
-        absolute rating, its true quality rounded to the 1-10 scale (every quality is "extreme" for it)."""
+        absolute rating, its true quality rounded to the 1-10 scale (every quality is "extreme" for it);
+        ``"firm"`` answers like ``"noisy"`` with :data:`FIRM_TASTE`. taste: instead of the kind's own."""
         if kind == "noisy":
-            return cls(seed, taste)
+            return cls(seed, taste or RaterTaste())
         if kind == "exact":
-            return cls(seed, taste, sigma_rating=0.0, absolute_low=10.0, absolute_high=10.0)
+            return cls(seed, taste or RaterTaste(), sigma_rating=0.0, absolute_low=10.0, absolute_high=10.0)
+        if kind == "firm":
+            return cls(seed, taste or FIRM_TASTE)
         raise ValueError(f"rater = {kind!r} is not one of {', '.join(RATER_KINDS)}")
 
     def true_quality(self, metrics: Mapping | Metrics, speed: float) -> float:

@@ -23,6 +23,7 @@ episode ends there and says so).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 
@@ -34,7 +35,7 @@ from .bullet import import_pybullet
 from .grip import FingerLaw, LowPass
 from .hand import HOLD_POSITION, counts_to_position
 from .human import CONTACT_FRACTION, GRASP_BELOW_CENTRE, SLOW_DISTANCE, Human, Person
-from .metrics import compute_metrics
+from .metrics import compute_metrics, premature_slip
 from .record import Episode
 from .robot import HOME_POS, N_ARM
 from .scene import BOTTLE_MASS, BOTTLE_WEIGHT, PAYLOAD_FADE, ArmControl, Scene, WristSensor, static_hold
@@ -292,7 +293,7 @@ def _simulate(
     if release_time is not None:
         end = int(np.searchsorted(data["time"], release_time, side="right"))
     metrics = compute_metrics(data["time"][:end], force[:end], torque[:end], release_time, outcome)
-    return Episode(
+    episode = Episode(
         params=skill.as_dict(omega),
         speed=float(speed),
         seed=seed,
@@ -321,6 +322,9 @@ def _simulate(
             "unstable_reason": unstable,
         },
     )
+    if outcome != "unstable":  # an unstable record may not be finite
+        episode.metrics = dataclasses.replace(metrics, premature_slip=premature_slip(episode))
+    return episode
 
 
 def _unstable(q, dq, hand_vel, scene: Scene, touching_robot, touching_human) -> str | None:

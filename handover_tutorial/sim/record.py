@@ -28,6 +28,10 @@ class Metrics:
     peak_force_rate: float  # N/s, peak of d|F|/dt (the paper's "jerk")
     time_to_peak_force: float  # s, from first contact to the force peak
     outcome: str  # one of OUTCOMES
+    #: m, how far the bottle slid in the robot's fingers from the person's first touch until their grip had built
+    #: (sim.metrics.premature_slip). Not one of the paper's metrics: only a rater who minds it uses it. NaN when
+    #: unknown (no touch, an unstable episode, or a record written before it was measured).
+    premature_slip: float = math.nan
 
     def __post_init__(self):
         if self.outcome not in OUTCOMES:
