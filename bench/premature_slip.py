@@ -4,7 +4,7 @@ A gentle finger law (a low slope m) is the one direction in which learning gains
 (``bench/landscape.py``). This script shows what such handovers look like: it runs the paper's initial mean with
 the slope set to 0, 1, 1.75, 2.5, 3.25 and 4 counts/N at six hand speeds with N people each, and prints per
 slope and speed the mean true quality and the median premature slip: how far the bottle moved in the robot's
-hand from the person's first touch until their own grip had built (``sim.metrics.premature_slip``). A slip of
+hand from the person's first touch until their own grip had built (the episode's metric ``premature_slip``). A slip of
 centimetres is the palm pushing the bottle through fingers that have already loosened; the person's closing
 fingers then catch it. The simulated rater does not see it (it scores the paper's metrics: time, force, force
 rate, torque). It also draws episodes from the paper's initial policy, as ``bench/rater_calibration.py`` does,
@@ -43,10 +43,9 @@ def _episode(job) -> tuple[float, float]:
     omega, speed, seed = job
     from handover_tutorial.feedback.rater import true_quality
     from handover_tutorial.sim.episode import run_episode
-    from handover_tutorial.sim.metrics import premature_slip
 
-    episode = run_episode(omega, speed, seed)
-    return true_quality(episode.metrics, speed), premature_slip(episode)
+    metrics = run_episode(omega, speed, seed).metrics
+    return true_quality(metrics, speed), metrics.premature_slip
 
 
 def _policy_jobs() -> list[tuple[np.ndarray, float, int]]:
