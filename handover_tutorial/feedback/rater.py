@@ -247,11 +247,12 @@ class SimulatedRater:
         absolute rating, its true quality rounded to the 1-10 scale (every quality is "extreme" for it);
         ``"firm"`` answers like ``"noisy"`` with :data:`FIRM_TASTE`. taste: instead of the kind's own."""
         if kind == "noisy":
-            return cls(seed, taste or RaterTaste())
+            return cls(seed, RaterTaste() if taste is None else taste)
         if kind == "exact":
-            return cls(seed, taste or RaterTaste(), sigma_rating=0.0, absolute_low=10.0, absolute_high=10.0)
+            return cls(seed, RaterTaste() if taste is None else taste, sigma_rating=0.0, absolute_low=10.0,
+                       absolute_high=10.0)
         if kind == "firm":
-            return cls(seed, taste or FIRM_TASTE)
+            return cls(seed, FIRM_TASTE if taste is None else taste)
         raise ValueError(f"rater = {kind!r} is not one of {', '.join(RATER_KINDS)}")
 
     def true_quality(self, metrics: Mapping | Metrics, speed: float) -> float:

@@ -44,7 +44,7 @@ _METRIC_ROWS: tuple[tuple[str, str, str, str], ...] = (
     ("peak_torque", "peak interaction torque", "Nm", "{:.2f}"),
     ("peak_force_rate", "peak force rate (jerk)", "N/s", "{:.0f}"),
     ("time_to_peak_force", "time to force peak", "s", "{:.2f}"),
-    ("premature_slip", "slip in the robot's hand before your grip", "m", "{:.3f}"),
+    ("premature_slip", "slip in the robot's hand before the person's grip", "m", "{:.3f}"),
 )
 
 
