@@ -173,10 +173,10 @@ def test_a_person_who_aims_off_centre_still_takes_the_bottle_with_a_firm_grasp()
     assert pinched.count("no_release") >= 2, pinched
 
 
-def test_a_minimal_grip_lets_a_fast_hand_shove_the_bottle_through_the_fingers_before_it_holds_it():
+def test_a_minimal_grip_lets_the_bottle_slide_through_the_fingers_before_a_fast_persons_grip_has_built():
     # What the rater does not see (README, "What a gentle finger law does to the bottle"): with slope 0 the
-    # fingers keep the minimal grip, and the palm of a fast hand pushes the bottle centimetres through them
-    # before the person's own grip has built; the paper's initial slope holds it in place.
+    # fingers keep the minimal grip, and a fast person's palm, closing fingers and first pull move the bottle
+    # centimetres through them before the person's own grip has built; the paper's initial slope holds it.
     omega = params.INITIAL_MEAN.copy()
     initial = premature_slip(run_episode(omega, speed=0.9, seed=3))
     omega[params.NAMES.index("finger_slope")] = 0.0

@@ -254,15 +254,15 @@ def test_the_exact_rater_rates_every_episode_with_its_rounded_true_quality():
         SimulatedRater.of_kind("perfect", 4)
 
 
-def test_only_the_firm_rater_minds_a_bottle_pushed_through_the_robots_fingers():
-    held, shoved = dict(TYPICAL, premature_slip=0.001), dict(TYPICAL, premature_slip=0.07)
+def test_only_the_firm_rater_minds_a_bottle_sliding_through_the_robots_fingers_too_early():
+    held, slid = dict(TYPICAL, premature_slip=0.001), dict(TYPICAL, premature_slip=0.07)
     # The paper's person (the default taste) scores the paper's metrics only, with or without the slip.
-    assert true_quality(shoved, MID_SPEED) == true_quality(held, MID_SPEED) == true_quality(TYPICAL, MID_SPEED)
+    assert true_quality(slid, MID_SPEED) == true_quality(held, MID_SPEED) == true_quality(TYPICAL, MID_SPEED)
     # The firm person hardly notices the grip settling, and counts 7 cm through loosened fingers as nearly a drop.
     none = dict(TYPICAL, premature_slip=0.0)
     assert true_quality(held, MID_SPEED, FIRM_TASTE) == pytest.approx(true_quality(none, MID_SPEED, FIRM_TASTE),
                                                                       abs=0.05)
-    assert true_quality(shoved, MID_SPEED, FIRM_TASTE) < 3.0
+    assert true_quality(slid, MID_SPEED, FIRM_TASTE) < 3.0
     firm = SimulatedRater.of_kind("firm", 4)
     assert firm.taste == FIRM_TASTE and firm.sigma_rating == SimulatedRater.of_kind("noisy", 4).sigma_rating
     assert SimulatedRater.of_kind("firm", 4, taste=RaterTaste()).taste == RaterTaste()

@@ -20,9 +20,9 @@ weights follow the paper's observations and the authors' 44 real trials; one sca
 ~5.5 Nm) scores about 6.9 at a middle speed (0.55 m/s), 7.4 at 0.4 m/s, and an excellent one (0.5 s, 25 N,
 150 N/s, 4 Nm) about 8.9. The time to the force peak is not used: in those trials it follows the handover time.
 
-Not in the paper: the "firm" rater (:data:`FIRM_TASTE`) also minds the premature slip, a bottle pushed through
-the robot's loosened fingers before the person's grip has built (``sim.metrics.premature_slip``), which the
-paper's metrics cannot show (README, "What a gentle finger law does to the bottle").
+Not in the paper: the "firm" rater (:data:`FIRM_TASTE`) also minds the premature slip, a bottle that slides
+through the robot's loosened fingers before the person's grip has built (``sim.metrics.premature_slip``), which
+the paper's metrics cannot show (README, "What a gentle finger law does to the bottle").
 """
 
 from __future__ import annotations
@@ -79,10 +79,10 @@ class RaterTaste:
     # policy's episodes in our simulator average that at 0.98 (bench/rater_calibration.py measures it). The
     # weights above keep the relative importance the paper describes; this one constant sets the scale.
     sensitivity: float = 0.98
-    # Premature slip (m): how far the person's palm pushed the bottle through the robot's fingers before their
-    # own grip had built (sim.metrics.premature_slip). The paper's metrics do not contain it, and the paper's
-    # person is modelled without it (weight 0). A person who minds it (RATER_KINDS "firm", FIRM_TASTE) counts a
-    # bottle shoved 7 cm through loosened fingers as nearly a drop.
+    # Premature slip (m): how far the bottle slid through the robot's fingers before the person's own grip had
+    # built (sim.metrics.premature_slip). The paper's metrics do not contain it, and the paper's person is
+    # modelled without it (weight 0). A person who minds it (RATER_KINDS "firm", FIRM_TASTE) counts a bottle
+    # that slid 7 cm through loosened fingers while they were still closing their hand as nearly a drop.
     slip_ok: float = 0.005  # m: a few millimetres are the grip settling
     slip_weight: float = 0.0  # 1/m
     slip_width: float = 0.002  # m
@@ -181,8 +181,8 @@ RATER_DESCRIPTIONS = {
     "noisy": "absolute ratings mostly for very good or very bad handovers, otherwise a noisy preference against "
              "the previous one: the paper's kind of feedback",
     "exact": "every episode rated with its true quality, rounded to the 1-10 scale: not the paper's feedback",
-    "firm": "the paper's kind of feedback from a person who also minds a bottle pushed through the robot's "
-            "loosened fingers before they hold it (premature slip beyond 5 mm): not the paper's rater",
+    "firm": "the paper's kind of feedback from a person who also minds a bottle that slides through the robot's "
+            "loosened fingers before their own grip has built (premature slip beyond 5 mm): not the paper's rater",
 }
 RATER_KINDS = tuple(RATER_DESCRIPTIONS)
 

@@ -156,8 +156,8 @@ def slip_in_hand(time, hand_pos, hand_orn, bottle_pos, start: float | None, end:
 
     time (T,) s; hand_pos (T, 3) m and hand_orn (T, 4) PyBullet quaternions (x, y, z, w) of the robot hand;
     bottle_pos (T, 3) m. NaN when ``start`` or ``end`` is None or NaN (no touch). Not one of the paper's
-    metrics, and the simulated rater does not use it: :func:`premature_slip` measures with it how far the person
-    shoves the bottle through the robot's fingers before they hold it.
+    metrics, and the simulated rater does not use it: :func:`premature_slip` measures with it how far the bottle
+    slides through the robot's fingers before the person's grip has built.
     """
     time = _check_time(time)
     hand_pos = _check_series(hand_pos, time, "hand_pos")
@@ -178,8 +178,9 @@ def slip_in_hand(time, hand_pos, hand_orn, bottle_pos, start: float | None, end:
 
 def premature_slip(episode) -> float:
     """How far (m) the bottle slid in the robot's fingers from the person's first touch until their grip had
-    built (their fingers' touch plus the person's closing time): the bottle shoved out of the robot's hand before
-    the person holds it. NaN without a touch; from the touch to the end of the record when the fingers never
+    built (their fingers' touch plus the person's closing time). Their palm's push, their closing fingers and
+    their first pull (which starts half-way through the grip's build-up) all move it, as far as the robot's
+    fingers let them. NaN without a touch; from the touch to the end of the record when the fingers never
     touched. episode: an :class:`~handover_tutorial.sim.record.Episode` from ``run_episode``.
     """
     extra = episode.extra
