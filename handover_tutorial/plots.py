@@ -127,12 +127,13 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
     """Interaction force |F| and its rate during handovers (the paper's force figures), one column per episode.
 
     episodes: label -> :class:`handover_tutorial.sim.record.Episode`. Each plot starts shortly before contact
-    and ends at the release (``episode.extra["release_time"]``, when known) or after ``window`` s. Forces,
-    their rate and the contact are taken from the 50 Hz log exactly as the metrics take them
-    (:mod:`handover_tutorial.sim.metrics`): a contact transient of a few simulation steps shows as what such a
-    sensor reads, and the rate panel's peak is the episode's peak force rate.
+    and ends 50 ms after the release (``episode.extra["release_time"]``, when known) or after ``window`` s.
+    Forces are drawn from the 50 Hz log (:mod:`handover_tutorial.sim.metrics`), so a contact transient of a few
+    simulation steps shows as such a sensor reads it. The contact and the rates are the metrics' own: they come
+    from the record up to the release, binned as the metrics bin it, so the rate panel's peak is the episode's
+    peak force rate.
     """
-    from handover_tutorial.sim.metrics import contact_start_bin, resample, rise_rates
+    from handover_tutorial.sim.metrics import contact_start_bin, resample, rise_rates, samples_until_release
 
     labels = list(episodes)
     if fig is None:
@@ -140,13 +141,20 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
     axes = fig.subplots(2, max(len(labels), 1), squeeze=False)
     for k, label in enumerate(labels):
         ep = episodes[label]
-        t_log, force_log = resample(np.asarray(ep.time), np.asarray(ep.wrist_force))
+        time, force = np.asarray(ep.time), np.asarray(ep.wrist_force)
+        t_log, force_log = resample(time, force)
         magnitude = np.linalg.norm(force_log, axis=1)
         release = getattr(ep, "extra", {}).get("release_time")
-        # The metrics see the record up to the release: so does the contact's peak here.
-        until = np.searchsorted(t_log, release, side="right") if release is not None else len(t_log)
-        start = contact_start_bin(magnitude[:until], int(np.argmax(magnitude[:until]))) if until else None
-        t0 = t_log[start] - 0.1 if start is not None else t_log[0]
+        # The contact and the rates come from the record the metrics see, cut at the release and binned on its
+        # own, so that its last bin is the metrics' last bin; the force panel goes on 50 ms past the release.
+        seen = samples_until_release(time, release)
+        start = rate = None
+        if seen:
+            t_seen, force_seen = resample(time[:seen], force[:seen])
+            magnitude_seen = np.linalg.norm(force_seen, axis=1)
+            start = contact_start_bin(magnitude_seen, int(np.argmax(magnitude_seen)))
+            t_rate, rate = rise_rates(t_seen, magnitude_seen)
+        t0 = t_seen[start] - 0.1 if start is not None else t_log[0]
         t_end = min(t0 + window, release + 0.05) if release is not None else t0 + window
         keep = (t_log >= t0) & (t_log <= t_end)
         ax_f, ax_r = axes[0, k], axes[1, k]
@@ -155,8 +163,9 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
         ax_f.plot(t_log[keep] - t0, magnitude[keep], color="k", lw=1.5, label="|F|")
         ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
         ax_f.set_ylabel("force [N]")
-        t_rate, rate = rise_rates(t_log[keep], magnitude[keep])
-        ax_r.plot(t_rate - t0, rate, color="C3", lw=1)
+        if rate is not None:
+            shown = (t_rate >= t0) & (t_rate <= t_end)
+            ax_r.plot(t_rate[shown] - t0, rate[shown], color="C3", lw=1)
         ax_r.set_ylabel("d|F|/dt [N/s]")
         ax_r.set_xlabel("time from contact [s]")
     axes[0, 0].legend(fontsize=7)

@@ -66,7 +66,11 @@ def test_rating_and_comparison_clicks_reach_the_log(lab, tmp_path):
             page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=60_000)
             lab.wait_for_connected_kernel(timeout=60)
             page.locator(".lm-MenuBar-item", has_text="Run").first.click()
-            page.get_by_role("menuitem", name="Run All Cells", exact=True).click()
+            # The item is found by the command it runs: its label stays "Run All Cells", but JupyterLab 4.7
+            # gives it the role menuitemcheckbox where earlier versions said menuitem.
+            run_all = page.locator('.lm-Menu-item[data-command="runmenu:run-all"]')
+            expect(run_all).to_contain_text("Run All Cells")
+            run_all.click()
 
             panel = page.locator(".handover-panel")
             expect(panel).to_be_visible(timeout=90_000)

@@ -238,10 +238,15 @@ def test_evidence_gradient_matches_finite_differences():
         return laplace_log_evidence(K, res, dK)
 
     _, grad = evidence(theta)
+    # The step balances the two errors of a central difference: its truncation error grows like h², and the
+    # rounding of the mode (the Newton solves with a nearly singular K reach f to ~1e-10, a little differently
+    # on each CPU's BLAS) enters the evidence through log|B| and is divided by 2h. At h = 1e-5 the second
+    # reached 3e-5 on some machines; at 1e-3 both stay below 1e-6.
+    h = 1e-3
     for j in range(5):
         e = np.zeros(5)
-        e[j] = 1e-5
-        numeric = (evidence(theta + e)[0] - evidence(theta - e)[0]) / 2e-5
+        e[j] = h
+        numeric = (evidence(theta + e)[0] - evidence(theta - e)[0]) / (2 * h)
         assert grad[j] == pytest.approx(numeric, rel=1e-4, abs=1e-6)
 
 

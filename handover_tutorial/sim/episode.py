@@ -35,7 +35,7 @@ from .bullet import import_pybullet
 from .grip import FingerLaw, LowPass
 from .hand import HOLD_POSITION, counts_to_position
 from .human import CONTACT_FRACTION, GRASP_BELOW_CENTRE, SLOW_DISTANCE, Human, Person
-from .metrics import compute_metrics, premature_slip
+from .metrics import compute_metrics, premature_slip, samples_until_release
 from .record import Episode
 from .robot import HOME_POS, N_ARM
 from .scene import BOTTLE_MASS, BOTTLE_WEIGHT, PAYLOAD_FADE, ArmControl, Scene, WristSensor, static_hold
@@ -287,11 +287,8 @@ def _simulate(
     force, torque = data["wrench"][:, :3], data["wrench"][:, 3:]
     if release_time is not None and release_time > data["time"][-1]:
         release_time = float(data["time"][-1])
-    # The paper's force records run "until the handover is finished": the metrics see the record up to the
-    # release. After it nobody touches the robot, and the arm springing back is no interaction force.
-    end = data["time"].shape[0]
-    if release_time is not None:
-        end = int(np.searchsorted(data["time"], release_time, side="right"))
+    # The metrics see the record up to the release (the paper's records end when the handover is finished).
+    end = samples_until_release(data["time"], release_time)
     metrics = compute_metrics(data["time"][:end], force[:end], torque[:end], release_time, outcome)
     episode = Episode(
         params=skill.as_dict(omega),

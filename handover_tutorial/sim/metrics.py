@@ -61,6 +61,17 @@ def resample(time, values, sample_rate: float = SAMPLE_RATE) -> tuple[np.ndarray
     return bin_times, bin_values
 
 
+def samples_until_release(time, release_time: float | None) -> int:
+    """How many samples of a record the metrics see: those up to and including the release (all of them
+    without one). The paper's force records run "until the handover is finished"; after the release nobody
+    touches the robot, and the arm springing back is no interaction force. The episode and its force figure
+    cut the record here, so that the figure's rates are the metrics' own."""
+    time = np.asarray(time, dtype=float)
+    if release_time is None or math.isnan(release_time):
+        return int(time.shape[0])
+    return int(np.searchsorted(time, release_time, side="right"))
+
+
 def compute_metrics(
     time,
     interaction_force,
