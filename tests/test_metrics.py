@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from handover_tutorial.sim.metrics import compute_metrics, resample, slip_in_hand
+from handover_tutorial.sim.metrics import compute_metrics, resample, samples_until_release, slip_in_hand
 from handover_tutorial.sim.record import Metrics
 
 BIN = 1.0 / 50.0  # the real sensor log's sample period
@@ -200,3 +200,12 @@ def test_slip_in_hand_is_nan_without_a_touch_and_refuses_bad_input():
         slip_in_hand(time, hand_pos, hand_orn, hand_pos, 0.5, 0.2)
     with pytest.raises(ValueError, match="hand_orn"):
         slip_in_hand(time, hand_pos, hand_orn[:, :3], hand_pos, 0.0, 1.0)
+
+
+def test_the_metrics_see_the_record_up_to_and_including_the_release():
+    time = np.arange(10) * 0.005
+    assert samples_until_release(time, None) == 10
+    assert samples_until_release(time, math.nan) == 10
+    assert samples_until_release(time, 0.02) == 5  # the sample at the release is the last one seen
+    assert samples_until_release(time, 0.0212) == 5
+    assert samples_until_release(time, 1.0) == 10
