@@ -9,10 +9,10 @@ OUT ?= runs/paper
 
 install: $(VENV)/.installed
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[notebooks,dev]'
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[notebooks,dev]'
 	touch $@
 
 # The paper's experiment: 5 learning trials of 10 policy updates each, results and figures in $(OUT).

@@ -15,6 +15,8 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
+import handover_tutorial  # noqa: E402, F401, I001  (first: the same arithmetic on every CPU)
+
 
 from handover_tutorial.sim.episode import run_episode  # noqa: E402
 from handover_tutorial.sim.fidelity import FAILURES, fidelity_summary, markdown_table  # noqa: E402

@@ -15,6 +15,9 @@ import os
 import platform
 import time
 
+import handover_tutorial  # noqa: F401  (first: the same arithmetic on every CPU)
+
+# isort: split
 import numpy as np
 from results_file import write_results
 from scipy.linalg import cho_solve, cholesky, eigh

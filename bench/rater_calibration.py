@@ -17,6 +17,8 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
+import handover_tutorial  # noqa: E402, F401, I001  (first: the same arithmetic on every CPU)
+
 import argparse  # noqa: E402
 from collections import Counter  # noqa: E402
 

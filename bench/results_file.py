@@ -12,6 +12,9 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 def write_results(name: str, figures: dict) -> Path:
     """Write ``figures`` to bench/results/<name>.json and say so; returns the path."""
+    from handover_tutorial.arithmetic import describe
+
+    figures = {**figures, "arithmetic": describe()}
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps(figures, indent=2) + "\n")

@@ -11,6 +11,9 @@ Feedback" (ISRR 2015). Parts:
 
 import os
 
+# First, before anything imports numpy: the same arithmetic on every x86-64 CPU (see the module).
+from handover_tutorial import arithmetic  # noqa: F401, I001
+
 __version__ = "0.1.0"
 
 #: True when the test runner asks for short settings (``HANDOVER_TUTORIAL_TEST=1``). Notebooks use it as

@@ -26,6 +26,7 @@ from functools import partial
 import numpy as np
 
 from handover_tutorial import params as P
+from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
@@ -291,6 +292,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
             "batch": settings.batch, "artificial_samples": settings.n_artificial, "epsilon": settings.epsilon,
             "rater": rater,
         },
+        "arithmetic": describe_arithmetic(),  # same seed, same figures: on which code paths they were made
         "parameter_names": list(P.NAMES),
         "parameter_units": [p.unit for p in P.PARAMETERS],
         "initial_reward": float(np.mean(first)),

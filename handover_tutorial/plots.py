@@ -133,7 +133,13 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
     from the record up to the release, binned as the metrics bin it, so the rate panel's peak is the episode's
     peak force rate.
     """
-    from handover_tutorial.sim.metrics import contact_start_bin, resample, rise_rates, samples_until_release
+    from handover_tutorial.sim.metrics import (
+        complete_bins,
+        contact_start_bin,
+        resample,
+        rise_rates,
+        samples_until_release,
+    )
 
     labels = list(episodes)
     if fig is None:
@@ -145,12 +151,12 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
         t_log, force_log = resample(time, force)
         magnitude = np.linalg.norm(force_log, axis=1)
         release = getattr(ep, "extra", {}).get("release_time")
-        # The contact and the rates come from the record the metrics see, cut at the release and binned on its
-        # own, so that its last bin is the metrics' last bin; the force panel goes on 50 ms past the release.
+        # The contact and the rates come from the record the metrics see: cut at the release, in whole bins of
+        # its own. The force panel goes on 50 ms past the release.
         seen = samples_until_release(time, release)
         start = rate = None
         if seen:
-            t_seen, force_seen = resample(time[:seen], force[:seen])
+            t_seen, force_seen = complete_bins(time[:seen], force[:seen])
             magnitude_seen = np.linalg.norm(force_seen, axis=1)
             start = contact_start_bin(magnitude_seen, int(np.argmax(magnitude_seen)))
             t_rate, rate = rise_rates(t_seen, magnitude_seen)

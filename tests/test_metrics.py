@@ -209,3 +209,18 @@ def test_the_metrics_see_the_record_up_to_and_including_the_release():
     assert samples_until_release(time, 0.02) == 5  # the sample at the release is the last one seen
     assert samples_until_release(time, 0.0212) == 5
     assert samples_until_release(time, 1.0) == 10
+
+
+def test_a_jolt_in_a_last_bin_cut_short_by_the_release_is_no_reading():
+    # 200 Hz, |F| rising at 100 N/s; the record ends one sample into a new 50 Hz bin, and that sample jumps 4 N.
+    time = np.arange(41) * 0.005
+    force = np.zeros((41, 3))
+    force[:, 0] = 10.0 + 100.0 * time
+    force[-1, 0] += 4.0
+    torque = np.zeros((41, 3))
+    metrics = compute_metrics(time, force, torque, release_time=time[-1], outcome="success")
+    assert metrics.peak_force_rate == pytest.approx(100.0)
+    # A jolt inside a whole bin is a reading: averaged over its bin, it still shows.
+    whole = compute_metrics(time[:-1], force[:-1] + np.r_[np.zeros(39), 4.0][:, None] * [1, 0, 0],
+                            torque[:-1], release_time=time[-2], outcome="success")
+    assert whole.peak_force_rate > 100.0 + 30.0

@@ -88,3 +88,51 @@ def test_ci_runs_the_readme_test_command():
     assert "make test" in readme
     ci = (ROOT / ".ci" / "run").read_text()
     assert re.search(r"^make test$", ci, re.MULTILINE), ".ci/run must call `make test`, the README's command"
+
+
+def test_the_constraints_pin_versions_the_package_accepts():
+    from packaging.requirements import Requirement
+
+    accepted = {Requirement(s).name.lower(): Requirement(s) for s in _pyproject()["project"]["dependencies"]}
+    pins = [line.split("#")[0].strip() for line in (ROOT / "constraints.txt").read_text().splitlines()]
+    pins = [Requirement(p) for p in pins if p]
+    assert {p.name for p in pins} >= {"numpy", "scipy", "pybullet"}
+    for pin in pins:
+        (version,) = [s.version for s in pin.specifier if s.operator == "=="]
+        assert pin.name in accepted, f"{pin.name} is pinned but is no dependency of the package"
+        assert accepted[pin.name].specifier.contains(version), f"{pin} lies outside {accepted[pin.name]}"
+    assert "-c constraints.txt" in (ROOT / "Makefile").read_text()
+
+
+def _arithmetic_in_a_fresh_process(code: str, **env) -> dict:
+    import json
+    import os
+
+    environment = {k: v for k, v in os.environ.items() if k not in {"OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"}}
+    environment.update(env)
+    result = subprocess.run([sys.executable, "-c", code + "\nimport json, scipy.linalg\n"
+                             "from handover_tutorial.arithmetic import describe\nprint(json.dumps(describe()))"],
+                            capture_output=True, text=True, env=environment)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_importing_the_package_first_pins_the_blas_kernel_on_x86_64_with_avx2():
+    import pytest
+
+    from handover_tutorial import arithmetic
+
+    first = _arithmetic_in_a_fresh_process("import handover_tutorial")
+    if first["status"] != "pinned" and "CPU" in first["status"]:
+        pytest.skip(first["status"])  # another kind of CPU: nothing to pin
+    assert first["status"] == "pinned"
+    assert first["openblas_kernel"] == arithmetic.OPENBLAS_KERNEL
+    assert "X86_V4" in first["numpy_disabled_features"]
+    # Too late after numpy, and never against the user's own choice or the opt-out.
+    late = _arithmetic_in_a_fresh_process("import numpy, handover_tutorial")
+    assert late["status"] == "not pinned: numpy was imported before handover_tutorial"
+    assert late["numpy_disabled_features"] == ""
+    mine = _arithmetic_in_a_fresh_process("import handover_tutorial", OPENBLAS_CORETYPE="Sandybridge")
+    assert mine["openblas_kernel"] == "Sandybridge"
+    native = _arithmetic_in_a_fresh_process("import handover_tutorial", HANDOVER_TUTORIAL_NATIVE_ARITHMETIC="1")
+    assert native["status"].startswith("not pinned") and native["numpy_disabled_features"] == ""

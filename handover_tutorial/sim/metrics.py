@@ -6,7 +6,8 @@ first brought to the sensor's rate by averaging within each 1/50 s bin (what a s
 and each bin is stamped with the mean time of its samples: for a signal that is linear within a bin the
 average is then exactly its value at that time, so no bin-width delay enters the timings.
 
-From the 50 Hz series:
+From the 50 Hz series (whole bins only: a last bin that the end of the record cuts short is left out, see
+:func:`complete_bins`):
 
 - contact start: the first bin of the stretch of bins with |F| > contact_threshold that holds the force peak
   (the contact itself). A reading above the threshold that falls back below it before the peak is the arm's
@@ -49,6 +50,28 @@ def resample(time, values, sample_rate: float = SAMPLE_RATE) -> tuple[np.ndarray
     values = np.asarray(values, dtype=float)
     if values.shape[:1] != time.shape:
         raise ValueError(f"values must have {time.shape[0]} rows to match time; got shape {values.shape}")
+    bin_times, bin_values, _ = _bins(time, values, sample_rate)
+    return bin_times, bin_values
+
+
+def complete_bins(time, values, sample_rate: float = SAMPLE_RATE) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`resample`, without a last bin that the end of the record cuts short.
+
+    A sensor's reading averages a whole period. When a record ends inside a bin (the metrics' record ends at the
+    release), that bin averages only the samples before the end: one sample of the release's jolt could then
+    count as a whole reading and set the peak force rate. It is left out, unless it is the only bin.
+    """
+    time = _check_time(time)
+    values = np.asarray(values, dtype=float)
+    if values.shape[:1] != time.shape:
+        raise ValueError(f"values must have {time.shape[0]} rows to match time; got shape {values.shape}")
+    bin_times, bin_values, counts = _bins(time, values, sample_rate)
+    if counts.shape[0] > 1 and counts[-1] < counts.max():
+        return bin_times[:-1], bin_values[:-1]
+    return bin_times, bin_values
+
+
+def _bins(time: np.ndarray, values: np.ndarray, sample_rate: float):
     if not (math.isfinite(sample_rate) and sample_rate > 0):
         raise ValueError(f"sample_rate = {sample_rate} Hz must be finite and > 0")
     # Bin index of each sample; the tiny shift keeps a sample exactly on a bin edge in the later bin.
@@ -58,7 +81,7 @@ def resample(time, values, sample_rate: float = SAMPLE_RATE) -> tuple[np.ndarray
     bin_times = np.add.reduceat(time, starts) / counts
     shape = (-1,) + (1,) * (values.ndim - 1)
     bin_values = np.add.reduceat(values, starts, axis=0) / counts.reshape(shape)
-    return bin_times, bin_values
+    return bin_times, bin_values, counts
 
 
 def samples_until_release(time, release_time: float | None) -> int:
@@ -113,7 +136,7 @@ def compute_metrics(
                 f"release_time = {release_time} s is outside the record [{time[0]:g}, {time[-1]:g}] s"
             )
 
-    bin_times, bins = resample(time, np.hstack([force, torque]), sample_rate)
+    bin_times, bins = complete_bins(time, np.hstack([force, torque]), sample_rate)
     force_mag = np.linalg.norm(bins[:, :3], axis=1)
     torque_mag = np.linalg.norm(bins[:, 3:], axis=1)
     peak = int(np.argmax(force_mag))
