@@ -29,11 +29,10 @@ def test_faster_people_make_faster_handovers(summary):
     assert fast < slow
 
 
-def _outcomes(name, seeds=None, **overrides):
+def _outcomes(name, **overrides):
     case = FAILURES[name]
     params = {**case["params"], **overrides}
-    seeds = case["seeds"] if seeds is None else seeds
-    return [run_episode(params, speed=case["speed"], seed=seed, **case["run"]) for seed in seeds]
+    return [run_episode(params, speed=case["speed"], seed=seed, **case["run"]) for seed in case["seeds"]]
 
 
 def test_soft_arm_with_stiff_fingers_does_not_release_a_slow_person():
@@ -51,14 +50,13 @@ def test_soft_arm_with_stiff_fingers_releases_a_faster_person_late():
         assert ep.metrics.handover_time > normal.metrics.handover_time + 0.3
 
 
-# Whether one pinched bottle slides out is chaotic: the last bits of the arithmetic, which differ between CPU
-# types, decide it for a given person. The drop rate is not: 3 of the 6 documented people on one machine, 1 of
-# them but 10 of 24 people on another. So the test meets 12 people, and asks for what holds on any machine.
-DROP_SEEDS = tuple(range(12))
-
-
 def test_slope_zero_with_a_compliant_wrist_drops_bottles_the_initial_slope_hands_over():
-    drops = [ep.seed for ep in _outcomes("drop", DROP_SEEDS) if ep.outcome == "drop"]
-    assert len(drops) >= len(DROP_SEEDS) / 6, f"only people {drops} of {DROP_SEEDS} dropped the bottle"
-    kept = _outcomes("drop", DROP_SEEDS, finger_slope=2.5)
+    # Which pinched bottle slides out is chaotic: the last bits of the arithmetic decide it for a given person,
+    # and they differ between library versions, and between CPU types where the arithmetic is not pinned
+    # (handover_tutorial/arithmetic.py). The rate is not (3 of the first 6 people on one machine, 1 of them on
+    # another, and 10 of 24 there), so the case meets 12 people and the test asks for one in six.
+    seeds = FAILURES["drop"]["seeds"]
+    drops = [ep.seed for ep in _outcomes("drop") if ep.outcome == "drop"]
+    assert len(drops) >= len(seeds) / 6, f"only people {drops} of {seeds} dropped the bottle"
+    kept = _outcomes("drop", finger_slope=2.5)
     assert [ep.seed for ep in kept if ep.outcome == "drop"] == []

@@ -20,7 +20,8 @@ Each update runs its linear algebra on one BLAS thread. A multi-threaded BLAS sp
 products and factorisations (the 130 episodes of the paper's last update already) differently for each thread
 count, which changes the last bits of the new policy; the contact physics turns a one-bit change of ω into a
 different episode, so the same seed would give a different trial on a machine with more cores. One thread gives
-the same trial whatever the machine's core count (the CPU type and the BLAS build still matter, see the README).
+the same trial whatever the machine's core count (for the CPU type and the library versions, see
+:mod:`handover_tutorial.arithmetic`).
 """
 
 from __future__ import annotations
