@@ -46,10 +46,6 @@ def resample(time, values, sample_rate: float = SAMPLE_RATE) -> tuple[np.ndarray
     (B, k)), one row per non-empty bin, each stamped with the mean time of its samples. A signal already
     slower than sample_rate comes back unchanged.
     """
-    time = _check_time(time)
-    values = np.asarray(values, dtype=float)
-    if values.shape[:1] != time.shape:
-        raise ValueError(f"values must have {time.shape[0]} rows to match time; got shape {values.shape}")
     bin_times, bin_values, _ = _bins(time, values, sample_rate)
     return bin_times, bin_values
 
@@ -61,17 +57,18 @@ def complete_bins(time, values, sample_rate: float = SAMPLE_RATE) -> tuple[np.nd
     release), that bin averages only the samples before the end: one sample of the release's jolt could then
     count as a whole reading and set the peak force rate. It is left out, unless it is the only bin.
     """
-    time = _check_time(time)
-    values = np.asarray(values, dtype=float)
-    if values.shape[:1] != time.shape:
-        raise ValueError(f"values must have {time.shape[0]} rows to match time; got shape {values.shape}")
     bin_times, bin_values, counts = _bins(time, values, sample_rate)
     if counts.shape[0] > 1 and counts[-1] < counts.max():
         return bin_times[:-1], bin_values[:-1]
     return bin_times, bin_values
 
 
-def _bins(time: np.ndarray, values: np.ndarray, sample_rate: float):
+def _bins(time, values, sample_rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`resample`'s bins and how many samples each holds."""
+    time = _check_time(time)
+    values = np.asarray(values, dtype=float)
+    if values.shape[:1] != time.shape:
+        raise ValueError(f"values must have {time.shape[0]} rows to match time; got shape {values.shape}")
     if not (math.isfinite(sample_rate) and sample_rate > 0):
         raise ValueError(f"sample_rate = {sample_rate} Hz must be finite and > 0")
     # Bin index of each sample; the tiny shift keeps a sample exactly on a bin edge in the later bin.
