@@ -221,6 +221,7 @@ def test_a_jolt_in_a_last_bin_cut_short_by_the_release_is_no_reading():
     metrics = compute_metrics(time, force, torque, release_time=time[-1], outcome="success")
     assert metrics.peak_force_rate == pytest.approx(100.0)
     # A jolt inside a whole bin is a reading: averaged over its bin, it still shows.
-    whole = compute_metrics(time[:-1], force[:-1] + np.r_[np.zeros(39), 4.0][:, None] * [1, 0, 0],
-                            torque[:-1], release_time=time[-2], outcome="success")
+    jolt_in_a_whole_bin = force[:-1].copy()
+    jolt_in_a_whole_bin[-1, 0] += 4.0
+    whole = compute_metrics(time[:-1], jolt_in_a_whole_bin, torque[:-1], release_time=time[-2], outcome="success")
     assert whole.peak_force_rate > 100.0 + 30.0

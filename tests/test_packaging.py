@@ -1,13 +1,18 @@
 """The package's promises about itself: versions, dependencies in step, layout rules of DESIGN."""
 
 import ast
+import json
+import os
 import pathlib
 import re
 import subprocess
 import sys
 import tomllib
 
+import pytest
+
 import handover_tutorial
+from handover_tutorial import arithmetic
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -105,10 +110,9 @@ def test_the_constraints_pin_versions_the_package_accepts():
 
 
 def _arithmetic_in_a_fresh_process(code: str, **env) -> dict:
-    import json
-    import os
-
-    environment = {k: v for k, v in os.environ.items() if k not in {"OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"}}
+    # The process starts from this one's environment without the variables the pinning reads or sets.
+    unset = {"OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES", arithmetic.OPT_OUT}
+    environment = {k: v for k, v in os.environ.items() if k not in unset}
     environment.update(env)
     result = subprocess.run([sys.executable, "-c", code + "\nimport json, scipy.linalg\n"
                              "from handover_tutorial.arithmetic import describe\nprint(json.dumps(describe()))"],
@@ -118,16 +122,13 @@ def _arithmetic_in_a_fresh_process(code: str, **env) -> dict:
 
 
 def test_importing_the_package_first_pins_the_blas_kernel_on_x86_64_with_avx2():
-    import pytest
-
-    from handover_tutorial import arithmetic
-
     first = _arithmetic_in_a_fresh_process("import handover_tutorial")
     if first["status"] != "pinned" and "CPU" in first["status"]:
         pytest.skip(first["status"])  # another kind of CPU: nothing to pin
     assert first["status"] == "pinned"
     assert first["openblas_kernel"] == arithmetic.OPENBLAS_KERNEL
-    assert "X86_V4" in first["numpy_disabled_features"]
+    names_known = arithmetic._numpy_version() >= arithmetic.NUMPY_NAMES_SINCE
+    assert first["numpy_disabled_features"] == (arithmetic.NUMPY_DISABLED if names_known else "")
     # Too late after numpy, and never against the user's own choice or the opt-out.
     late = _arithmetic_in_a_fresh_process("import numpy, handover_tutorial")
     assert late["status"] == "not pinned: numpy was imported before handover_tutorial"
