@@ -98,10 +98,13 @@ def test_ci_runs_the_readme_test_command():
 def test_the_constraints_pin_versions_the_package_accepts():
     from packaging.requirements import Requirement
 
-    accepted = {Requirement(s).name.lower(): Requirement(s) for s in _pyproject()["project"]["dependencies"]}
+    project = _pyproject()["project"]
+    declared = [*project["dependencies"], *(d for extra in project["optional-dependencies"].values() for d in extra)]
+    accepted = {Requirement(s).name.lower(): Requirement(s) for s in declared}
     pins = [line.split("#")[0].strip() for line in (ROOT / "constraints.txt").read_text().splitlines()]
     pins = [Requirement(p) for p in pins if p]
-    assert {p.name for p in pins} >= {"numpy", "scipy", "pybullet"}
+    # Every dependency that `make` installs has one exact version, so the test environment cannot drift.
+    assert sorted(p.name for p in pins) == sorted(accepted)
     for pin in pins:
         (version,) = [s.version for s in pin.specifier if s.operator == "=="]
         assert pin.name in accepted, f"{pin.name} is pinned but is no dependency of the package"
