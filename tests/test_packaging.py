@@ -104,10 +104,11 @@ def test_the_constraints_pin_versions_the_package_accepts():
     pins = [line.split("#")[0].strip() for line in (ROOT / "constraints.txt").read_text().splitlines()]
     pins = [Requirement(p) for p in pins if p]
     # Every dependency that `make` installs has one exact version, so the test environment cannot drift.
-    assert sorted(p.name for p in pins) == sorted(accepted)
+    pinned = {p.name.lower() for p in pins}
+    assert pinned == set(accepted), (f"pinned but no dependency: {sorted(pinned - set(accepted))}; "
+                                     f"a dependency without a pin: {sorted(set(accepted) - pinned)}")
     for pin in pins:
         (version,) = [s.version for s in pin.specifier if s.operator == "=="]
-        assert pin.name in accepted, f"{pin.name} is pinned but is no dependency of the package"
         assert accepted[pin.name].specifier.contains(version), f"{pin} lies outside {accepted[pin.name]}"
     assert "-c constraints.txt" in (ROOT / "Makefile").read_text()
 
