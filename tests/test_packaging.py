@@ -109,7 +109,8 @@ def test_the_constraints_pin_versions_the_package_accepts():
                                      f"a dependency without a pin: {sorted(set(accepted) - pinned)}")
     for pin in pins:
         (version,) = [s.version for s in pin.specifier if s.operator == "=="]
-        assert accepted[pin.name].specifier.contains(version), f"{pin} lies outside {accepted[pin.name]}"
+        range_ = accepted[pin.name.lower()]
+        assert range_.specifier.contains(version), f"{pin} lies outside {range_}"
     assert "-c constraints.txt" in (ROOT / "Makefile").read_text()
 
 
