@@ -31,7 +31,13 @@ from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
-from handover_tutorial.params import EVALUATION_EPISODES, EVALUATION_SEED, PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD
+from handover_tutorial.params import (
+    ABOUT_PAPER_FINAL_REWARD,
+    EVALUATION_EPISODES,
+    EVALUATION_SEED,
+    PAPER_FINAL_REWARD,
+    PAPER_INITIAL_REWARD,
+)
 
 
 def gp_inputs(contexts: np.ndarray, omegas: np.ndarray) -> np.ndarray:
@@ -249,7 +255,11 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
               initial_evaluation: dict | None = None) -> dict:
     """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale); ``rater`` names
     the simulated rater that gave the feedback. initial_evaluation: :func:`evaluate_policy` of the initial
-    policy, to set beside the trials' ``evaluation`` of their learned policies (both or neither)."""
+    policy, to set beside the trials' ``evaluation`` of their learned policies (both or neither).
+
+    ``goal`` counts the trials whose figure after learning reached about the paper's 8
+    (:data:`~handover_tutorial.params.ABOUT_PAPER_FINAL_REWARD` or more): the GP's estimate, the newest batch's
+    true quality and the learned policy's evaluation (None where the figure is not known)."""
     curves = []
     for r in results:
         curves.append({
@@ -286,6 +296,16 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
             "learned_policy_mean": float(np.mean(learned)),
             "better_in_every_trial": bool(all(q > initial_evaluation["mean"] for q in learned)),
         }
+
+    def reached(values):
+        return None if any(v is None for v in values) else int(sum(v >= ABOUT_PAPER_FINAL_REWARD for v in values))
+
+    goal = {
+        "threshold": ABOUT_PAPER_FINAL_REWARD,
+        "expected_reward": reached(last),
+        "true_quality": reached(last_q),
+        "learned_policy": None if evaluated is None else reached([e["mean"] for e in evaluations]),
+    }
     return {
         "settings": {
             "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
@@ -302,6 +322,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
         "improved_in_every_trial": bool(all(b > a_ for a_, b in zip(first, last, strict=True))),
         "true_quality_improved_in_every_trial": true_rose,
         "evaluation": evaluated,
+        "goal": goal,
         "initial_mean": P.INITIAL_MEAN.tolist(),
         "learned_mean": a.tolist(),
         "learned_A": A[:, 0].tolist(),
@@ -398,6 +419,12 @@ def format_table(summary: dict) -> str:
         start = evaluation["initial_policy"]["mean"]
         lines.append(f"learned policy evaluated better than the initial one in every one of {n} trials: "
                      + _yes_or_count([[start, t["learned_policy_evaluation"]["mean"]] for t in summary["trials"]]))
+    goal = summary.get("goal")
+    if goal:
+        counts = [("GP estimate", goal["expected_reward"]), ("newest batch's true quality", goal["true_quality"]),
+                  ("learned policy evaluated", goal["learned_policy"])]
+        lines.append(f"trials that reached about 8 ({goal['threshold']:g} or more) after learning, of {n}: "
+                     + ", ".join(f"{name} {count}" for name, count in counts if count is not None))
     return "\n".join(lines)
 
 

@@ -67,6 +67,9 @@ SPEED_MAX = 1.0
 #: The paper's expected latent reward of the initial policy and after learning (Sec. 4.2, 1-10 scale).
 PAPER_INITIAL_REWARD = 6.8
 PAPER_FINAL_REWARD = 8.0
+#: The paper's learned policies reach "the region of 8"; a trial counts as getting there when its figure after
+#: learning is at least this (the summary's ``goal`` and the last line of ``learn``'s table).
+ABOUT_PAPER_FINAL_REWARD = 7.8
 
 #: After learning, the experiment runs the initial and each learned policy on this many episodes that nobody
 #: rates, to measure their true quality (``learn --eval-episodes``; 0 skips it). With the seed below every

@@ -246,3 +246,26 @@ def test_confidence_band():
     np.testing.assert_allclose(single[1], single[2])
     with pytest.raises(ValueError, match="n_trials"):
         confidence_band(np.array([1.0, 2.0]))
+
+
+def test_the_summary_counts_the_trials_that_reached_about_8(monkeypatch):
+    summary = run_experiment(3, 3, seed=40, settings=SHORT, runner=synthetic_handover, evaluation_episodes=6)
+    goal, trials = summary["goal"], summary["trials"]
+    assert goal["threshold"] == P.ABOUT_PAPER_FINAL_REWARD == 7.8
+    assert goal["expected_reward"] == sum(t["expected_reward"][-1] >= 7.8 for t in trials)
+    assert goal["true_quality"] == sum(t["true_quality"][-1] >= 7.8 for t in trials)
+    assert goal["learned_policy"] == sum(t["learned_policy_evaluation"]["mean"] >= 7.8 for t in trials)
+    assert format_table(summary).splitlines()[-1] == (
+        f"trials that reached about 8 (7.8 or more) after learning, of 3: GP estimate {goal['expected_reward']}, "
+        f"newest batch's true quality {goal['true_quality']}, learned policy evaluated {goal['learned_policy']}")
+    # With the threshold between the trials' lowest and highest GP estimate, some count and some do not.
+    import handover_tutorial.experiment as experiment
+
+    last = sorted(t["expected_reward"][-1] for t in trials)
+    assert last[0] < last[-1]
+    middle = 0.5 * (last[0] + last[-1])
+    monkeypatch.setattr(experiment, "ABOUT_PAPER_FINAL_REWARD", middle)
+    unevaluated = summarize([one_trial(40 + k, settings=SHORT, runner=synthetic_handover) for k in range(3)], SHORT)
+    assert 0 < unevaluated["goal"]["expected_reward"] == sum(v >= middle for v in last) < 3
+    assert unevaluated["goal"]["learned_policy"] is None  # not evaluated: not known
+    assert "learned policy evaluated" not in format_table(unevaluated).splitlines()[-1]
