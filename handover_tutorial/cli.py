@@ -113,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--rater", choices=RATER_KINDS, default="noisy",
                        help="; ".join(f"{kind}: {text}" for kind, text in RATER_DESCRIPTIONS.items())
                        + " (default noisy)")
+    learn.add_argument("--person", choices=P.PERSON_KINDS, default="varied",
+                       help="; ".join(f"{kind}: {text}" for kind, text in P.PERSON_DESCRIPTIONS.items())
+                       + " (default varied)")
     learn.add_argument("--eval-episodes", type=_count, default=P.EVALUATION_EPISODES,
                        help="unrated episodes that measure the initial and each learned policy's true quality "
                             f"after learning ({P.EVALUATION_EPISODES}; 0 skips it)")

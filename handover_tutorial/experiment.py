@@ -37,6 +37,8 @@ from handover_tutorial.params import (
     EVALUATION_SEED,
     PAPER_FINAL_REWARD,
     PAPER_INITIAL_REWARD,
+    PERSON_DESCRIPTIONS,
+    PERSON_KINDS,
 )
 
 
@@ -50,11 +52,22 @@ def gp_inputs(contexts: np.ndarray, omegas: np.ndarray) -> np.ndarray:
     return np.hstack([s, P.unit_box(omegas)])
 
 
-def simulate(episode_id: int, context: np.ndarray, omega: np.ndarray, seed: int) -> dict:
-    """Run one simulated handover; return what the rater and the summary need (small, picklable)."""
-    from handover_tutorial.sim.episode import run_episode
+def _check_person(person) -> str:
+    if person not in PERSON_DESCRIPTIONS:
+        raise ValueError(f"person = {person!r} is not one of {', '.join(PERSON_KINDS)}")
+    return person
 
-    episode = run_episode(omega, float(context[0]), seed=seed)
+
+def simulate(episode_id: int, context: np.ndarray, omega: np.ndarray, seed: int, person: str = "varied") -> dict:
+    """Run one simulated handover; return what the rater and the summary need (small, picklable).
+
+    person: one of :data:`PERSON_KINDS`; with "varied" the seed draws the person, with "average" it decides
+    the tracker's noise only (:meth:`~handover_tutorial.sim.human.Person.average`)."""
+    from handover_tutorial.sim.episode import run_episode
+    from handover_tutorial.sim.human import Person
+
+    who = Person.average() if _check_person(person) == "average" else None
+    episode = run_episode(omega, float(context[0]), seed=seed, person=who)
     return {"speed": float(context[0]), "metrics": episode.metrics.to_dict()}
 
 
@@ -196,6 +209,7 @@ def run_experiment(
     progress_queue=None,
     rater: str = "noisy",
     evaluation_episodes: int = 0,
+    person: str = "varied",
 ) -> dict:
     """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
 
@@ -203,10 +217,16 @@ def run_experiment(
     runner(episode_id, context, omega, seed) -> {"speed", "metrics"}: the simulated handover by default.
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. evaluation_episodes: when > 0, the
     initial policy and each trial's learned policy are measured on that many unrated episodes
-    (:func:`evaluate_policy`).
+    (:func:`evaluate_policy`). person: one of :data:`PERSON_KINDS`, who takes the bottle in every episode of
+    the simulated handover, the evaluations' included ("varied", the paper's situation, for any other runner).
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
+    if _check_person(person) != "varied":
+        if runner is not simulate:
+            raise ValueError(f"person = {person!r} chooses the person of the simulated handover; "
+                             "another runner brings its own")
+        runner = partial(simulate, person=person)
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
     trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue,
                     rater=rater, evaluation_episodes=evaluation_episodes)
@@ -218,7 +238,7 @@ def run_experiment(
     initial = None
     if evaluation_episodes:
         initial = pending.result() if pending is not None else job()
-    return summarize(results, settings, rater, initial_evaluation=initial)
+    return summarize(results, settings, rater, initial_evaluation=initial, person=person)
 
 
 def _check_evaluation_episodes(value) -> int:
@@ -252,10 +272,11 @@ def shift_in_initial_std(mean, change_per_speed, speed: float = MIDDLE_SPEED) ->
 
 
 def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "noisy", *,
-              initial_evaluation: dict | None = None) -> dict:
+              initial_evaluation: dict | None = None, person: str = "varied") -> dict:
     """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale); ``rater`` names
-    the simulated rater that gave the feedback. initial_evaluation: :func:`evaluate_policy` of the initial
-    policy, to set beside the trials' ``evaluation`` of their learned policies (both or neither).
+    the simulated rater that gave the feedback, ``person`` who took the bottle (:data:`PERSON_KINDS`).
+    initial_evaluation: :func:`evaluate_policy` of the initial policy, to set beside the trials' ``evaluation``
+    of their learned policies (both or neither).
 
     ``goal`` counts the trials whose figure after learning reached about the paper's 8
     (:data:`~handover_tutorial.params.ABOUT_PAPER_FINAL_REWARD` or more): the GP's estimate, the newest batch's
@@ -310,7 +331,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
         "settings": {
             "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
             "batch": settings.batch, "artificial_samples": settings.n_artificial, "epsilon": settings.epsilon,
-            "rater": rater,
+            "rater": rater, "person": _check_person(person),
         },
         "arithmetic": describe_arithmetic(),  # same seed, same figures: on which code paths they were made
         "parameter_names": list(P.NAMES),
@@ -363,6 +384,10 @@ def format_table(summary: dict) -> str:
     if rater != "noisy":
         description = RATER_DESCRIPTIONS.get(rater, "not the paper's feedback")
         notes.append(f"rater = {rater}: {description}")
+    person = settings.get("person", "varied")
+    if person != "varied":
+        description = PERSON_DESCRIPTIONS.get(person, "not the paper's situation")
+        notes.append(f"person = {person}: {description}")
     if settings["epsilon"] != LoopSettings.epsilon:
         notes.append(f"epsilon = {settings['epsilon']:g} (the paper's: {LoopSettings.epsilon:g})")
     has_truth = summary["initial_true_quality"] is not None
@@ -445,14 +470,16 @@ def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: 
     """A static and a dynamic handover with the initial and the learned policy means (the paper's force
     figures compare such pairs)."""
     from handover_tutorial.sim.episode import run_episode
+    from handover_tutorial.sim.human import Person
 
     learned_a = np.asarray(summary["learned_mean"])
     learned_A = np.asarray(summary["learned_A"])
+    person = Person.average() if summary["settings"].get("person") == "average" else None
     examples = {}
     for label, speed in (("static", static_speed), ("dynamic", dynamic_speed)):
-        examples[f"initial, {label}"] = run_episode(P.INITIAL_MEAN, speed, seed=seed)
+        examples[f"initial, {label}"] = run_episode(P.INITIAL_MEAN, speed, seed=seed, person=person)
         omega = P.clip_to_bounds(learned_a + learned_A * speed)
-        examples[f"learned, {label}"] = run_episode(omega, speed, seed=seed)
+        examples[f"learned, {label}"] = run_episode(omega, speed, seed=seed, person=person)
     return examples
 
 
@@ -477,7 +504,7 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
         job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
                                 executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
-                                evaluation_episodes=n_eval)
+                                evaluation_episodes=n_eval, person=args.person)
         done: dict[int | str, int] = {}
         with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
                   disable=args.no_progress, file=sys.stderr) as bar:

@@ -77,6 +77,17 @@ ABOUT_PAPER_FINAL_REWARD = 7.8
 EVALUATION_EPISODES = 50
 EVALUATION_SEED = 271828
 
+#: Who takes the bottle in the experiment's episodes (``learn --person``; ``sim.human.Person``), with what each
+#: means (printed beside the results): the paper's situation, and one person in every episode, which shows how
+#: much of the learner's trouble comes from the difference between people.
+PERSON_DESCRIPTIONS = {
+    "varied": "a different person in every episode, with their own aim error, timing, grip and arm (the "
+              "episode's seed draws them): the paper's situation",
+    "average": "the same average person in every episode (no aim error; the mean timing, grip and arm), so the "
+               "learner meets no difference between people: not the paper's situation",
+}
+PERSON_KINDS = tuple(PERSON_DESCRIPTIONS)
+
 #: The paper's learned policy mean (Sec. 4.2, "The learned policy"), paper's units. x and z are "almost 100 N/m
 #: lower" than the initial 275 N/m; the paper gives no exact number for them.
 PAPER_LEARNED_MEAN = {

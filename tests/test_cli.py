@@ -99,6 +99,7 @@ def test_learn_refuses_bad_numbers():
     (["--epsilon", "nan"], "nan must be a finite number > 0"),
     (["--epsilon", "big"], "'big' is not a number"),
     (["--rater", "perfect"], "invalid choice: 'perfect'"),
+    (["--person", "tall"], "invalid choice: 'tall'"),
     (["--eval-episodes", "-1"], "-1 must be at least 0"),
     (["--eval-episodes", "many"], "'many' is not an integer"),
 ])

@@ -182,3 +182,12 @@ def test_a_minimal_grip_lets_the_bottle_slide_through_the_fingers_before_a_fast_
     omega[params.NAMES.index("finger_slope")] = 0.0
     minimal = premature_slip(run_episode(omega, speed=0.9, seed=3))
     assert minimal > 0.03 and initial < 0.005, (minimal, initial)
+
+
+def test_the_average_person_is_the_middle_of_the_people_the_seeds_draw():
+    people = [Person.draw(np.random.default_rng(seed)) for seed in range(4000)]
+    average = Person.average()
+    for field in dataclasses.fields(Person):
+        values = np.array([getattr(p, field.name) for p in people])
+        standard_error = values.std() / np.sqrt(len(values))
+        assert abs(values.mean() - getattr(average, field.name)) < 4 * standard_error, field.name

@@ -21,6 +21,7 @@ from handover_tutorial.experiment import (
     one_trial,
     run_experiment,
     shift_in_initial_std,
+    simulate,
     summarize,
 )
 from handover_tutorial.feedback.log import FeedbackLog
@@ -269,3 +270,28 @@ def test_the_summary_counts_the_trials_that_reached_about_8(monkeypatch):
     assert 0 < unevaluated["goal"]["expected_reward"] == sum(v >= middle for v in last) < 3
     assert unevaluated["goal"]["learned_policy"] is None  # not evaluated: not known
     assert "learned policy evaluated" not in format_table(unevaluated).splitlines()[-1]
+
+
+def test_one_average_person_can_take_every_handover():
+    # The real simulated handover, 10 episodes: with the average person the same parameters at the same hand
+    # speed score far more alike from one seed to the next than with the people the seeds draw.
+    speed, omega = np.array([0.3]), P.INITIAL_MEAN
+    spread = {}
+    for person in P.PERSON_KINDS:
+        results = [simulate(k, speed, omega, seed, person=person) for k, seed in enumerate(range(5))]
+        spread[person] = np.std([true_quality(r["metrics"], r["speed"]) for r in results])
+    assert spread["average"] < 0.5 * spread["varied"]
+    with pytest.raises(ValueError, match="person = 'tall' is not one of varied, average"):
+        simulate(0, speed, omega, 0, person="tall")
+
+
+def test_the_person_kind_reaches_the_summary_and_the_table():
+    results = [one_trial(50, settings=SHORT, runner=synthetic_handover)]
+    summary = summarize(results, SHORT, person="average")
+    assert summary["settings"]["person"] == "average"
+    assert format_table(summary).splitlines()[0] == f"person = average: {P.PERSON_DESCRIPTIONS['average']}"
+    assert not format_table(summarize(results, SHORT)).startswith("person")
+    with pytest.raises(ValueError, match="person = 'tall' is not one of"):
+        run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, person="tall")
+    with pytest.raises(ValueError, match="another runner brings its own"):
+        run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, person="average")

@@ -87,6 +87,16 @@ SKIN_STIFFNESS: float | None = 1.0e4  # N/m
 SKIN_DAMPING = 200.0  # N s/m
 
 
+#: How people differ (SI units): the aim error's standard deviations in height and across the walk (the
+#: lateral one clipped at twice its σ), and the ranges of the uniform draws of the rest.
+HEIGHT_OFFSET_STD = 0.01  # m
+LATERAL_OFFSET_STD = 0.004  # m
+START_DELAY_RANGE = (0.0, 0.1)  # s
+CLOSE_TIME_RANGE = (0.1, 0.2)  # s
+GRIP_FORCE_RANGE = (22.0, 28.0)  # N
+ARM_STIFFNESS_RANGE = (350.0, 450.0)  # N/m
+
+
 @dataclass(frozen=True)
 class Person:
     """One person's draw of the random variation (SI units)."""
@@ -102,12 +112,26 @@ class Person:
     def draw(cls, rng: np.random.Generator) -> Person:
         """Draw a person: rng is a numpy Generator (the episode's seed decides everything)."""
         return cls(
-            height_offset=float(rng.normal(0.0, 0.01)),
-            lateral_offset=float(np.clip(rng.normal(0.0, 0.004), -0.008, 0.008)),
-            start_delay=float(rng.uniform(0.0, 0.1)),
-            close_time=float(rng.uniform(0.1, 0.2)),
-            grip_force=float(rng.uniform(22.0, 28.0)),
-            arm_stiffness=float(rng.uniform(350.0, 450.0)),
+            height_offset=float(rng.normal(0.0, HEIGHT_OFFSET_STD)),
+            lateral_offset=float(np.clip(rng.normal(0.0, LATERAL_OFFSET_STD), -2 * LATERAL_OFFSET_STD,
+                                         2 * LATERAL_OFFSET_STD)),
+            start_delay=float(rng.uniform(*START_DELAY_RANGE)),
+            close_time=float(rng.uniform(*CLOSE_TIME_RANGE)),
+            grip_force=float(rng.uniform(*GRIP_FORCE_RANGE)),
+            arm_stiffness=float(rng.uniform(*ARM_STIFFNESS_RANGE)),
+        )
+
+    @classmethod
+    def average(cls) -> Person:
+        """The middle of :meth:`draw`'s variation: no aim error, and the mean start delay, closing time, grip and
+        arm. Handing every episode to this person removes the person-to-person variation the learner meets."""
+        return cls(
+            height_offset=0.0,
+            lateral_offset=0.0,
+            start_delay=float(np.mean(START_DELAY_RANGE)),
+            close_time=float(np.mean(CLOSE_TIME_RANGE)),
+            grip_force=float(np.mean(GRIP_FORCE_RANGE)),
+            arm_stiffness=float(np.mean(ARM_STIFFNESS_RANGE)),
         )
 
 
