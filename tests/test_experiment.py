@@ -11,6 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
+import handover_tutorial.experiment as experiment
 from handover_tutorial import params as P
 from handover_tutorial.experiment import (
     MIDDLE_SPEED,
@@ -260,8 +261,6 @@ def test_the_summary_counts_the_trials_that_reached_about_8(monkeypatch):
         f"trials that reached about 8 (7.8 or more) after learning, of 3: GP estimate {goal['expected_reward']}, "
         f"newest batch's true quality {goal['true_quality']}, learned policy evaluated {goal['learned_policy']}")
     # With the threshold between the trials' lowest and highest GP estimate, some count and some do not.
-    import handover_tutorial.experiment as experiment
-
     last = sorted(t["expected_reward"][-1] for t in trials)
     assert last[0] < last[-1]
     middle = 0.5 * (last[0] + last[-1])
@@ -278,7 +277,7 @@ def test_one_average_person_can_take_every_handover():
     speed, omega = np.array([0.3]), P.INITIAL_MEAN
     spread = {}
     for person in P.PERSON_KINDS:
-        results = [simulate(k, speed, omega, seed, person=person) for k, seed in enumerate(range(5))]
+        results = [simulate(seed, speed, omega, seed, person=person) for seed in range(5)]
         spread[person] = np.std([true_quality(r["metrics"], r["speed"]) for r in results])
     assert spread["average"] < 0.5 * spread["varied"]
     with pytest.raises(ValueError, match="person = 'tall' is not one of varied, average"):
