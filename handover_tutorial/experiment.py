@@ -58,16 +58,21 @@ def _check_person(person) -> str:
     return person
 
 
+def _person_of_kind(person: str):
+    """The :class:`~handover_tutorial.sim.human.Person` of a kind, or None when the episode's seed draws one."""
+    from handover_tutorial.sim.human import Person
+
+    return Person.average() if _check_person(person) == "average" else None
+
+
 def simulate(episode_id: int, context: np.ndarray, omega: np.ndarray, seed: int, person: str = "varied") -> dict:
     """Run one simulated handover; return what the rater and the summary need (small, picklable).
 
     person: one of :data:`PERSON_KINDS`; with "varied" the seed draws the person, with "average" it decides
     the tracker's noise only (:meth:`~handover_tutorial.sim.human.Person.average`)."""
     from handover_tutorial.sim.episode import run_episode
-    from handover_tutorial.sim.human import Person
 
-    who = Person.average() if _check_person(person) == "average" else None
-    episode = run_episode(omega, float(context[0]), seed=seed, person=who)
+    episode = run_episode(omega, float(context[0]), seed=seed, person=_person_of_kind(person))
     return {"speed": float(context[0]), "metrics": episode.metrics.to_dict()}
 
 
@@ -470,11 +475,10 @@ def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: 
     """A static and a dynamic handover with the initial and the learned policy means (the paper's force
     figures compare such pairs)."""
     from handover_tutorial.sim.episode import run_episode
-    from handover_tutorial.sim.human import Person
 
     learned_a = np.asarray(summary["learned_mean"])
     learned_A = np.asarray(summary["learned_A"])
-    person = Person.average() if summary["settings"].get("person") == "average" else None
+    person = _person_of_kind(summary["settings"].get("person", "varied"))
     examples = {}
     for label, speed in (("static", static_speed), ("dynamic", dynamic_speed)):
         examples[f"initial, {label}"] = run_episode(P.INITIAL_MEAN, speed, seed=seed, person=person)
