@@ -41,6 +41,9 @@ from handover_tutorial.params import (
     PERSON_KINDS,
 )
 
+#: The GP's inputs in the order of :func:`gp_inputs` (and of its ARD length scales): the context, then ω.
+GP_INPUTS = ("hand_speed", *P.NAMES)
+
 
 def gp_inputs(contexts: np.ndarray, omegas: np.ndarray) -> np.ndarray:
     """GP inputs y = [s, ω] scaled to the unit box: s by its range 0.1-1.0 m/s, ω by the safe bounds.
@@ -298,6 +301,9 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
             "success_rate": _success_rates(r),
             "policies": [u.policy_before for u in r.updates] + [r.policy],
             "learned_policy_evaluation": r.evaluation,
+            # What the GP's evidence chose at each update: its ARD length scales over GP_INPUTS (unit box), the
+            # signal variance and the noise levels (plots.gp_length_scales draws them).
+            "gp_hyperparameters": [u.hyperparameters for u in r.updates],
         })
     first = [c["expected_reward"][0] for c in curves]
     last = [c["expected_reward"][-1] for c in curves]
@@ -340,6 +346,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
         },
         "arithmetic": describe_arithmetic(),  # same seed, same figures: on which code paths they were made
         "parameter_names": list(P.NAMES),
+        "gp_inputs": list(GP_INPUTS),
         "parameter_units": [p.unit for p in P.PARAMETERS],
         "initial_reward": float(np.mean(first)),
         "final_reward": float(np.mean(last)),

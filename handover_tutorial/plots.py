@@ -2,8 +2,8 @@
 returns the figure, so chapters, the command line and headless tests (Agg) share one implementation.
 
 Chapter 4 uses :func:`handover_forces`; chapter 9 :func:`plot_live_curve`; chapter 8 and
-``python -m handover_tutorial learn`` use :func:`learning_curve`, :func:`policy_parameters` and
-:func:`save_experiment_figures`.
+``python -m handover_tutorial learn`` use :func:`learning_curve`, :func:`policy_parameters`,
+:func:`gp_length_scales` and :func:`save_experiment_figures`.
 """
 
 from __future__ import annotations
@@ -179,25 +179,78 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
     return fig
 
 
+def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] | None = None):
+    """The GP's ARD length scale of every input at every update, one line per trial.
+
+    A short length scale means that the evidence found the reward changing along that input; one at the ceiling
+    means the GP has switched the input off, so C-REPS sees no reward for moving it. Length scales are in units
+    of the unit box: the hand speed's range 0.1-1 m/s, each parameter's safe range.
+
+    summary: the dict of :func:`handover_tutorial.experiment.summarize` (``trials[k]["gp_hyperparameters"]``,
+    ``trials[k]["episodes"]``, ``gp_inputs``); bounds: (floor, ceiling) drawn as dashed lines, by default the
+    GP's :data:`~handover_tutorial.learn.gp.DEFAULT_BOUNDS`.
+    """
+    trials = summary["trials"]
+    if any(not t.get("gp_hyperparameters") for t in trials):
+        raise ValueError("the summary has no GP hyperparameters per update (trials[k]['gp_hyperparameters']); "
+                         "a summary written by an earlier version of the package lacks them: run the experiment "
+                         "again")
+    names = list(summary.get("gp_inputs") or ["hand_speed", *summary["parameter_names"]])
+    for t in trials:
+        for h in t["gp_hyperparameters"]:
+            if np.shape(h["lengthscales"]) != (len(names),):
+                raise ValueError(f"trial {t['seed']} has length scales {h['lengthscales']}: each update needs "
+                                 f"{len(names)} length scales, one per input ({', '.join(names)})")
+    scales = [np.array([h["lengthscales"] for h in t["gp_hyperparameters"]], dtype=float) for t in trials]
+    if bounds is None:
+        from handover_tutorial.learn.gp import DEFAULT_BOUNDS
+
+        bounds = DEFAULT_BOUNDS["lengthscales"]
+    if fig is None:
+        fig = plt.figure(figsize=(12, 5.5))
+    columns = (len(names) + 1) // 2
+    axes = fig.subplots(2, columns, sharex=True, sharey=True).ravel()
+    for k, name in enumerate(names):
+        ax = axes[k]
+        for i, (trial, ell) in enumerate(zip(trials, scales, strict=True)):
+            ax.plot(trial["episodes"], ell[:, k], "-o", ms=2.5, lw=1, color=f"C{i % 10}",
+                    label=f"trial {trial['seed']}")
+        for level in bounds:
+            ax.axhline(level, color="grey", ls="--", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_title(name, fontsize=9)
+    for ax in axes[len(names):]:
+        ax.axis("off")
+    for ax in axes[-columns:]:
+        ax.set_xlabel("episodes used for the update, E", fontsize=8)
+    for ax in axes[::columns]:
+        ax.set_ylabel("length scale (unit box)", fontsize=8)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("the GP's length scales: short = the reward changes along this input; at the dashed ceiling = "
+                 "switched off", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples: Mapping | None = None) -> list:
-    """Write learning_curve.png, policy_parameters.png (and handover_forces.png with ``examples``) to ``out``."""
+    """Write learning_curve.png, policy_parameters.png, gp_length_scales.png (when the summary has the GP's
+    hyperparameters) and handover_forces.png (with ``examples``) to ``out``; returns the paths written."""
     out = pathlib.Path(out)
     written = []
-    fig = learning_curve(summary)
-    written.append(out / "learning_curve.png")
-    fig.savefig(written[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    initial = {"a": summary["initial_mean"], "A": [[0.0]] * P.DIM}
-    learned = [t["policies"][-1] for t in summary["trials"]]
-    fig = policy_parameters(initial, learned)
-    written.append(out / "policy_parameters.png")
-    fig.savefig(written[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    if examples:
-        fig = handover_forces(examples)
-        written.append(out / "handover_forces.png")
+
+    def save(fig, name):
+        written.append(out / name)
         fig.savefig(written[-1], dpi=120, bbox_inches="tight")
         plt.close(fig)
+
+    save(learning_curve(summary), "learning_curve.png")
+    initial = {"a": summary["initial_mean"], "A": [[0.0]] * P.DIM}
+    learned = [t["policies"][-1] for t in summary["trials"]]
+    save(policy_parameters(initial, learned), "policy_parameters.png")
+    if all(t.get("gp_hyperparameters") for t in summary["trials"]):
+        save(gp_length_scales(summary), "gp_length_scales.png")
+    if examples:
+        save(handover_forces(examples), "handover_forces.png")
     return written
 
 

@@ -83,7 +83,7 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     assert summary["evaluation"]["initial_policy"]["n_episodes"] == 3
     assert all(1.0 <= t["learned_policy_evaluation"]["mean"] <= 10.0 for t in summary["trials"])
     assert "true quality on 3 unrated episodes" in result.stdout
-    for name in ("learning_curve.png", "policy_parameters.png", "handover_forces.png",
+    for name in ("learning_curve.png", "policy_parameters.png", "gp_length_scales.png", "handover_forces.png",
                  "feedback_seed0.jsonl", "feedback_seed1.jsonl"):
         assert (out / name).stat().st_size > 0, name
     assert "paper" in result.stdout and "stiffness_rot" in result.stdout

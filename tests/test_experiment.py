@@ -27,6 +27,7 @@ from handover_tutorial.experiment import (
 )
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, true_quality
+from handover_tutorial.learn.gp import DEFAULT_BOUNDS
 from handover_tutorial.learn.loop import LoopSettings
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
@@ -79,6 +80,15 @@ def test_experiment_summary_has_the_papers_figures_and_is_json(tmp_path):
     assert len(summary["learned_mean"]) == len(summary["learned_A"]) == 7
     assert [len(t["expected_reward"]) for t in summary["trials"]] == [3, 3]
     assert summary["trials"][0]["episodes"] == [12, 18, 24]
+    # What the GP's evidence chose at each update, an ARD length scale per input inside the fit's bounds.
+    assert summary["gp_inputs"] == ["hand_speed", *P.NAMES]
+    floor, ceiling = DEFAULT_BOUNDS["lengthscales"]
+    for trial in summary["trials"]:
+        assert len(trial["gp_hyperparameters"]) == 3
+        for chosen in trial["gp_hyperparameters"]:
+            assert len(chosen["lengthscales"]) == 8
+            assert all(floor * (1 - 1e-9) <= ell <= ceiling * (1 + 1e-9) for ell in chosen["lengthscales"])
+            assert chosen["sigma_p"] > 0 and chosen["sigma_r"] > 0 and chosen["signal_var"] > 0
     again = run_experiment(2, 3, seed=10, settings=SHORT, runner=synthetic_handover)
     assert again == summary  # a process pool, a thread pool or none: the same seeds give the same result
     table = format_table(summary)
@@ -231,9 +241,15 @@ def test_figures_are_written(tmp_path):
 
     summary = run_experiment(2, 2, seed=0, settings=SHORT, runner=synthetic_handover)
     written = plots.save_experiment_figures(summary, tmp_path)
-    assert [p.name for p in written] == ["learning_curve.png", "policy_parameters.png"]
+    assert [p.name for p in written] == ["learning_curve.png", "policy_parameters.png", "gp_length_scales.png"]
     for path in written:
         assert path.stat().st_size > 10_000
+    # A summary from before the GP's choices were recorded still gets the other two figures.
+    for trial in summary["trials"]:
+        del trial["gp_hyperparameters"]
+    (tmp_path / "older").mkdir()
+    written = plots.save_experiment_figures(summary, tmp_path / "older")
+    assert [p.name for p in written] == ["learning_curve.png", "policy_parameters.png"]
 
 
 def test_confidence_band():

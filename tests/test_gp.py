@@ -227,6 +227,18 @@ def test_evidence_prefers_a_sensible_length_scale():
     assert e_good > e_tiny + 5 and e_good > e_huge + 5
 
 
+def test_ard_switches_off_an_input_the_reward_does_not_depend_on():
+    # The reward changes along input 0 only. Fitted by the evidence, input 0 gets a short length scale and input 1
+    # a long one (near the ceiling): what the experiment's length-scale figure reads as "switched off".
+    rng = np.random.default_rng(3)
+    X = rng.random((80, 2))
+    f_true = 5.5 + 2.0 * np.sin(3.0 * X[:, 0])
+    values = np.clip(np.rint(f_true + rng.normal(0.0, 0.5, len(X))), 1, 10)
+    gp = LatentRewardGP(lengthscales=[0.5, 0.5]).fit(X, None, (np.arange(len(X)), values), n_restarts=3)
+    short, long = gp.lengthscales
+    assert short < 1.0 < 5.0 < long
+
+
 def test_evidence_gradient_matches_finite_differences():
     _, X, _, prefs, ratings = _smooth_task(15, seed=9)
     theta = np.log([0.4, 0.9, 3.0, 0.6, 0.7])  # ℓ1, ℓ2, σ_f², σ_p, σ_r

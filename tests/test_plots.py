@@ -6,6 +6,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 from handover_tutorial import plots  # noqa: E402
 from handover_tutorial.sim.episode import run_episode  # noqa: E402
@@ -36,3 +37,44 @@ def test_handover_forces_of_a_static_and_a_dynamic_handover():
         drawn = max(np.max(line.get_ydata()) for line in rate_axis.get_lines())
         assert abs(drawn - episode.metrics.peak_force_rate) < 1e-6
     plt.close(fig)
+
+
+def _summary_with_length_scales():
+    """Two trials of three updates with known length scales (only what gp_length_scales reads)."""
+    names = ["hand_speed", "stiffness_rot", "stiffness_x", "stiffness_y", "stiffness_z", "finger_slope", "d_min",
+             "d_max"]
+    trials = []
+    for seed in (3, 4):
+        ells = [[0.3 + 0.1 * seed + 0.01 * k + u for k in range(8)] for u in range(3)]
+        trials.append({"seed": seed, "episodes": [40, 50, 60],
+                       "gp_hyperparameters": [{"lengthscales": e, "signal_var": 1.0, "sigma_p": 0.5,
+                                               "sigma_r": 0.7} for e in ells]})
+    return {"gp_inputs": names, "parameter_names": names[1:], "trials": trials}
+
+
+def test_gp_length_scales_draws_every_trials_choice_per_input():
+    summary = _summary_with_length_scales()
+    fig = plots.gp_length_scales(summary, bounds=(0.3, 20.0))
+    axes = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]
+    assert [ax.get_title() for ax in axes] == summary["gp_inputs"]
+    for k, ax in enumerate(axes):
+        assert ax.get_yscale() == "log"
+        drawn = [line for line in ax.get_lines() if line.get_label().startswith("trial")]
+        assert [line.get_label() for line in drawn] == ["trial 3", "trial 4"]
+        for line, trial in zip(drawn, summary["trials"], strict=True):
+            np.testing.assert_allclose(line.get_xdata(), trial["episodes"])
+            np.testing.assert_allclose(line.get_ydata(), [h["lengthscales"][k] for h in trial["gp_hyperparameters"]])
+        levels = sorted(line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--")
+        assert levels == [0.3, 20.0]
+    plt.close(fig)
+
+
+def test_gp_length_scales_refuses_a_summary_without_them():
+    summary = _summary_with_length_scales()
+    del summary["trials"][1]["gp_hyperparameters"]
+    with pytest.raises(ValueError, match="no GP hyperparameters per update"):
+        plots.gp_length_scales(summary)
+    summary = _summary_with_length_scales()
+    summary["trials"][0]["gp_hyperparameters"][1]["lengthscales"] = [1.0] * 7
+    with pytest.raises(ValueError, match="8 length scales"):
+        plots.gp_length_scales(summary)
