@@ -9,6 +9,7 @@ Chapter 4 uses :func:`handover_forces`; chapter 9 :func:`plot_live_curve`; chapt
 from __future__ import annotations
 
 import io
+import math
 import pathlib
 from collections.abc import Mapping, Sequence
 
@@ -210,11 +211,14 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
         fig = plt.figure(figsize=(12, 5.5))
     columns = (len(names) + 1) // 2
     axes = fig.subplots(2, columns, sharex=True, sharey=True).ravel()
+    # One colour per trial: the default cycle for up to 10 trials, then 20 distinct ones, then a colour ramp.
+    n = len(trials)
+    palette = plt.get_cmap("tab10" if n <= 10 else "tab20" if n <= 20 else "viridis")
+    colors = [palette(i) for i in range(n)] if n <= 20 else [palette(i / (n - 1)) for i in range(n)]
     for k, name in enumerate(names):
         ax = axes[k]
-        for i, (trial, ell) in enumerate(zip(trials, scales, strict=True)):
-            ax.plot(trial["episodes"], ell[:, k], "-o", ms=2.5, lw=1, color=f"C{i % 10}",
-                    label=f"trial {trial['seed']}")
+        for trial, ell, color in zip(trials, scales, colors, strict=True):
+            ax.plot(trial["episodes"], ell[:, k], "-o", ms=2.5, lw=1, color=color, label=f"trial {trial['seed']}")
         for level in bounds:
             ax.axhline(level, color="grey", ls="--", lw=0.8)
         ax.set_yscale("log")
@@ -225,10 +229,13 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
         ax.set_xlabel("episodes used for the update, E", fontsize=8)
     for ax in axes[::columns]:
         ax.set_ylabel("length scale (unit box)", fontsize=8)
-    axes[0].legend(fontsize=7)
     fig.suptitle("the GP's length scales: short = the reward changes along this input; at the dashed ceiling = "
                  "switched off", fontsize=10)
     fig.tight_layout()
+    # Beside the panels, so that many trials do not cover them.
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7,
+               ncol=max(1, math.ceil(n / 20)))
     return fig
 
 

@@ -66,6 +66,8 @@ def test_gp_length_scales_draws_every_trials_choice_per_input():
             np.testing.assert_allclose(line.get_ydata(), [h["lengthscales"][k] for h in trial["gp_hyperparameters"]])
         levels = sorted(line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--")
         assert levels == [0.3, 20.0]
+    # The trials are named once, beside the panels.
+    assert [text.get_text() for text in fig.legends[0].get_texts()] == ["trial 3", "trial 4"]
     plt.close(fig)
 
 
