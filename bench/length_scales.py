@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from results_file import write_results
 
+from handover_tutorial.experiment import length_scales_per_update
 from handover_tutorial.learn.gp import DEFAULT_BOUNDS
 
 #: A length scale this close to the ceiling (as a fraction of it) counts as switched off.
@@ -29,19 +30,14 @@ AT_CEILING = 0.95
 
 def switched_off(summary: dict) -> tuple[list[str], list[dict]]:
     """(input names, one row per trial: seed, learned policy or None, updates at the ceiling per input)."""
-    names = summary.get("gp_inputs") or ["hand_speed", *summary["parameter_names"]]
+    names, per_trial = length_scales_per_update(summary)
     ceiling = DEFAULT_BOUNDS["lengthscales"][1]
     rows = []
-    for trial in summary["trials"]:
-        chosen = trial.get("gp_hyperparameters")
-        if not chosen:
-            raise ValueError(f"trial {trial['seed']} has no GP hyperparameters: the summary comes from an earlier "
-                             "version of the package; run the experiment again")
-        scales = np.array([c["lengthscales"] for c in chosen], dtype=float)
+    for trial, scales in zip(summary["trials"], per_trial, strict=True):
         evaluation = trial.get("learned_policy_evaluation")
         rows.append({
             "seed": trial["seed"],
-            "updates": len(chosen),
+            "updates": len(scales),
             "learned_policy": None if evaluation is None else evaluation["mean"],
             "updates_switched_off": dict(zip(names, (scales >= AT_CEILING * ceiling).sum(axis=0).tolist(),
                                              strict=True)),

@@ -372,6 +372,26 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
     }
 
 
+def length_scales_per_update(summary: dict) -> tuple[list[str], list[np.ndarray]]:
+    """The GP's inputs (``summary["gp_inputs"]``) and, per trial, the ARD length scales that the evidence chose
+    at each update, an (updates, inputs) array in unit-box units (from ``trials[k]["gp_hyperparameters"]``).
+
+    Raises ValueError for a summary without them (one written by an earlier version of the package) or with
+    the wrong number of length scales."""
+    trials = summary["trials"]
+    if any(not t.get("gp_hyperparameters") for t in trials) or "gp_inputs" not in summary:
+        raise ValueError("the summary has no GP hyperparameters per update (trials[k]['gp_hyperparameters']); "
+                         "a summary written by an earlier version of the package lacks them: run the experiment "
+                         "again")
+    names = list(summary["gp_inputs"])
+    for t in trials:
+        for h in t["gp_hyperparameters"]:
+            if np.shape(h["lengthscales"]) != (len(names),):
+                raise ValueError(f"trial {t['seed']} has length scales {h['lengthscales']}: each update needs "
+                                 f"{len(names)} length scales, one per input ({', '.join(names)})")
+    return names, [np.array([h["lengthscales"] for h in t["gp_hyperparameters"]], dtype=float) for t in trials]
+
+
 def _success_rates(result: TrialResult) -> list[float]:
     """The fraction of successful handovers in each batch (the newest L episodes before each update)."""
     rates, start = [], 0

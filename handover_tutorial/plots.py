@@ -191,18 +191,10 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
     ``trials[k]["episodes"]``, ``gp_inputs``); bounds: (floor, ceiling) drawn as dashed lines, by default the
     GP's :data:`~handover_tutorial.learn.gp.DEFAULT_BOUNDS`.
     """
+    from handover_tutorial.experiment import length_scales_per_update
+
     trials = summary["trials"]
-    if any(not t.get("gp_hyperparameters") for t in trials):
-        raise ValueError("the summary has no GP hyperparameters per update (trials[k]['gp_hyperparameters']); "
-                         "a summary written by an earlier version of the package lacks them: run the experiment "
-                         "again")
-    names = list(summary.get("gp_inputs") or ["hand_speed", *summary["parameter_names"]])
-    for t in trials:
-        for h in t["gp_hyperparameters"]:
-            if np.shape(h["lengthscales"]) != (len(names),):
-                raise ValueError(f"trial {t['seed']} has length scales {h['lengthscales']}: each update needs "
-                                 f"{len(names)} length scales, one per input ({', '.join(names)})")
-    scales = [np.array([h["lengthscales"] for h in t["gp_hyperparameters"]], dtype=float) for t in trials]
+    names, scales = length_scales_per_update(summary)
     if bounds is None:
         from handover_tutorial.learn.gp import DEFAULT_BOUNDS
 
