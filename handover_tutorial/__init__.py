@@ -9,8 +9,6 @@ Feedback" (ISRR 2015). Parts:
 - :mod:`handover_tutorial.experiment`: the paper's experiment, wiring the three together.
 """
 
-import os
-
 # First, before anything imports numpy: the same arithmetic on every x86-64 CPU (see the module).
 from handover_tutorial import arithmetic  # noqa: F401, I001
 
@@ -18,6 +16,6 @@ __version__ = "0.1.0"
 
 #: True when the test runner asks for short settings (``HANDOVER_TUTORIAL_TEST=1``). Notebooks use it as
 #: ``n_updates = 10 if not TEST_MODE else 2`` so that every chapter executes quickly under test.
-TEST_MODE = os.environ.get("HANDOVER_TUTORIAL_TEST", "").strip().lower() in {"1", "true", "yes", "on"}
+TEST_MODE = arithmetic.env_flag("HANDOVER_TUTORIAL_TEST")
 
 __all__ = ["TEST_MODE", "__version__"]

@@ -37,6 +37,13 @@ OPENBLAS_KERNEL = "Haswell"
 #: the CPU lacks are ignored.
 NUMPY_DISABLED = "X86_V4 AVX512_ICL AVX512_SPR"
 NUMPY_NAMES_SINCE = (2, 4)
+#: The spellings of "yes" that the package's switches in the environment accept (any case, spaces ignored).
+YES = frozenset({"1", "true", "yes", "on"})
+
+
+def env_flag(name: str) -> bool:
+    """True when the environment variable ``name`` says yes (1, true, yes or on); unset or anything else: False."""
+    return os.environ.get(name, "").strip().lower() in YES
 #: Set to 1 for each CPU's own (fastest) code paths.
 OPT_OUT = "HANDOVER_TUTORIAL_NATIVE_ARITHMETIC"
 
@@ -55,7 +62,7 @@ def _cpu_flags() -> set[str]:
 
 def _pin() -> str:
     """Ask for the common code paths if it is not too late; returns why it did or did not."""
-    if os.environ.get(OPT_OUT, "").strip().lower() in {"1", "true", "yes", "on"}:
+    if env_flag(OPT_OUT):
         return f"not pinned: {OPT_OUT} is set"
     if "numpy" in sys.modules:
         return "not pinned: numpy was imported before handover_tutorial"

@@ -142,3 +142,20 @@ def test_importing_the_package_first_pins_the_blas_kernel_on_x86_64_with_avx2():
     assert mine["openblas_kernel"] == "Sandybridge"
     native = _arithmetic_in_a_fresh_process("import handover_tutorial", HANDOVER_TUTORIAL_NATIVE_ARITHMETIC="1")
     assert native["status"].startswith("not pinned") and native["numpy_disabled_features"] == ""
+
+
+def test_both_switches_in_the_environment_read_yes_the_same_way(monkeypatch):
+    # HANDOVER_TUTORIAL_TEST (short chapters) and the arithmetic opt-out share one reader of "yes".
+    for value in ("1", "true", " Yes ", "ON"):
+        monkeypatch.setenv("SOME_SWITCH", value)
+        assert arithmetic.env_flag("SOME_SWITCH"), value
+    for value in ("", "0", "no", "off", "2", "yes please"):
+        monkeypatch.setenv("SOME_SWITCH", value)
+        assert not arithmetic.env_flag("SOME_SWITCH"), value
+    monkeypatch.delenv("SOME_SWITCH")
+    assert not arithmetic.env_flag("SOME_SWITCH")
+    code = "import handover_tutorial; print(handover_tutorial.TEST_MODE)"
+    for value, expected in (("On", "True"), ("off", "False")):
+        env = {**os.environ, "HANDOVER_TUTORIAL_TEST": value}
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+        assert out.stdout.strip() == expected
