@@ -89,6 +89,8 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
     parameter figure: rotational stiffness and x-y-z stiffness on top, slope, d_min and d_max below).
 
     initial: a policy dict (``a``, ``A``); learned: the final policy dict of each trial.
+    The shaded band is each parameter's safe range. A linear mean may leave it at some speeds: the policy's
+    samples are clipped to it, so such a stretch says that the policy pushes against a bound there.
     """
     speeds = np.linspace(P.SPEED_MIN, P.SPEED_MAX, 50)
     if fig is None:
@@ -107,7 +109,7 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
             ax.plot(speeds, ref, color="C3", ls=":", label="paper")
         ax.set_title(f"{p.name} [{p.unit}]", fontsize=9)
         ax.set_xlabel("hand speed s [m/s]", fontsize=8)
-        ax.axhspan(p.low, p.high, color="0.95", zorder=-1)
+        ax.axhspan(p.low, p.high, color="0.95", zorder=-1, label="safe range (samples clipped to it)")
     axes[-1].axis("off")
     axes[0].legend(fontsize=7)
     fig.tight_layout()

@@ -80,3 +80,31 @@ def test_gp_length_scales_refuses_a_summary_without_them():
     summary["trials"][0]["gp_hyperparameters"][1]["lengthscales"] = [1.0] * 7
     with pytest.raises(ValueError, match="8 length scales"):
         plots.gp_length_scales(summary)
+
+
+def test_policy_parameters_draws_the_means_against_speed_and_each_safe_range():
+    from handover_tutorial import params as P
+
+    initial = {"a": P.INITIAL_MEAN.tolist(), "A": np.zeros((P.DIM, 1)).tolist()}
+    rng = np.random.default_rng(3)
+    learned = [{"a": (P.INITIAL_MEAN + rng.normal(0, 1, P.DIM) * P.INITIAL_STD).tolist(),
+                "A": (rng.normal(0, 1, (P.DIM, 1)) * P.INITIAL_STD[:, None]).tolist()} for _ in range(3)]
+    fig = plots.policy_parameters(initial, learned)
+    k = P.NAMES.index("finger_slope")
+    ax = fig.axes[k]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    speeds = lines["initial"].get_xdata()
+    assert np.allclose(lines["initial"].get_ydata(), P.INITIAL_MEAN[k])
+    expected = np.mean([np.array(p["a"])[k] + speeds * np.array(p["A"])[k, 0] for p in learned], axis=0)
+    assert np.allclose(lines["learned (mean of trials)"].get_ydata(), expected)
+    paper = P.PAPER_LEARNED_MEAN["finger_slope"] + speeds * P.PAPER_LEARNED_SLOPE["finger_slope"]
+    assert np.allclose(lines["paper"].get_ydata(), paper)
+    # The shaded band is the slope's safe range, named in the legend.
+    (band,) = ax.patches
+    ys = band.get_transform().transform(band.get_path().vertices)[:, 1]
+    low, high = ax.transData.inverted().transform([[0, ys.min()], [0, ys.max()]])[:, 1]
+    assert low == pytest.approx(P.parameter("finger_slope").low, abs=1e-6)
+    assert high == pytest.approx(P.parameter("finger_slope").high, abs=1e-6)
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "safe range (samples clipped to it)" in legend
+    plt.close(fig)
