@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from handover_tutorial import __version__
 from handover_tutorial import params as P
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
+from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 
 EXIT_USAGE = 2
 
@@ -116,6 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--person", choices=P.PERSON_KINDS, default="varied",
                        help="; ".join(f"{kind}: {text}" for kind, text in P.PERSON_DESCRIPTIONS.items())
                        + " (default varied)")
+    learn.add_argument("--implied-preferences", action="store_true",
+                       help=f"{IMPLIED_PREFERENCES_DESCRIPTION} (default: off, the ratings count once)")
     learn.add_argument("--eval-episodes", type=_count, default=P.EVALUATION_EPISODES,
                        help="unrated episodes that measure the initial and each learned policy's true quality "
                             f"after learning ({P.EVALUATION_EPISODES}; 0 skips it)")

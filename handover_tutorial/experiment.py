@@ -29,6 +29,7 @@ from handover_tutorial import params as P
 from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
+from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.params import (
@@ -343,6 +344,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
             "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
             "batch": settings.batch, "artificial_samples": settings.n_artificial, "epsilon": settings.epsilon,
             "rater": rater, "person": _check_person(person),
+            "implied_preferences": bool(settings.implied_preferences),
         },
         "arithmetic": describe_arithmetic(),  # same seed, same figures: on which code paths they were made
         "parameter_names": list(P.NAMES),
@@ -420,6 +422,8 @@ def format_table(summary: dict) -> str:
     if person != "varied":
         description = PERSON_DESCRIPTIONS.get(person, "not the paper's situation")
         notes.append(f"person = {person}: {description}")
+    if settings.get("implied_preferences", False):
+        notes.append(f"implied preferences: {IMPLIED_PREFERENCES_DESCRIPTION}")
     if settings["epsilon"] != LoopSettings.epsilon:
         notes.append(f"epsilon = {settings['epsilon']:g} (the paper's: {LoopSettings.epsilon:g})")
     has_truth = summary["initial_true_quality"] is not None
@@ -525,7 +529,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         print(f"error: cannot create the output folder {out}: {error.strerror or error}", file=sys.stderr)
         return 2
     settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
-                            n_artificial=args.samples, epsilon=args.epsilon)
+                            n_artificial=args.samples, epsilon=args.epsilon,
+                            implied_preferences=args.implied_preferences)
     n_eval = args.eval_episodes
     per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1) + n_eval
     context = multiprocessing.get_context("spawn")

@@ -74,10 +74,11 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     out = tmp_path / "run"
     result = run_cli("learn", "--trials", "2", "--updates", "2", "--first-batch", "4", "--batch", "3",
                      "--samples", "100", "--workers", "2", "--eval-episodes", "3", "--no-progress",
-                     "--out", str(out))
+                     "--implied-preferences", "--out", str(out))
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["settings"]["trials"] == 2 and len(summary["trials"]) == 2
+    assert summary["settings"]["implied_preferences"] is True and "implied preferences:" in result.stdout
     assert [t["episodes"] for t in summary["trials"]] == [[4, 7], [4, 7]]
     # The initial and both learned policies are measured on 3 unrated episodes of the real simulation.
     assert summary["evaluation"]["initial_policy"]["n_episodes"] == 3

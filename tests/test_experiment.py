@@ -27,6 +27,7 @@ from handover_tutorial.experiment import (
 )
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, true_quality
+from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 from handover_tutorial.learn.gp import DEFAULT_BOUNDS
 from handover_tutorial.learn.loop import LoopSettings
 from handover_tutorial.learn.policy import LinearGaussianPolicy
@@ -234,6 +235,16 @@ def test_the_exact_rater_and_epsilon_reach_the_trial_and_the_summary(tmp_path):
     assert "rater =" not in format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))
     with pytest.raises(ValueError, match="rater = 'perfect'"):
         run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, rater="perfect")
+
+
+def test_implied_preferences_reach_the_summary_and_the_table():
+    settings = LoopSettings(n_updates=2, first_batch=12, batch=6, n_artificial=150, gp_restarts=1,
+                            implied_preferences=True)
+    summary = run_experiment(1, 2, seed=3, settings=settings, runner=synthetic_handover)
+    assert summary["settings"]["implied_preferences"] is True
+    assert format_table(summary).splitlines()[0] == f"implied preferences: {IMPLIED_PREFERENCES_DESCRIPTION}"
+    plain = run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover)
+    assert plain["settings"]["implied_preferences"] is False and "implied" not in format_table(plain)
 
 
 def test_figures_are_written(tmp_path):

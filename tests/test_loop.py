@@ -9,6 +9,7 @@ from scipy.stats import norm
 from threadpoolctl import threadpool_limits
 
 from handover_tutorial.feedback.records import Preference, Rating
+from handover_tutorial.learn.gp import LatentRewardGP
 from handover_tutorial.learn.loop import LearningLoop, LoopSettings, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
@@ -130,3 +131,28 @@ def test_bad_settings_are_refused():
         LoopSettings(batch=0)
     with pytest.raises(ValueError, match="epsilon"):
         LoopSettings(epsilon=-1.0)
+    with pytest.raises(ValueError, match="implied_preferences = 'yes' must be True or False"):
+        LoopSettings(implied_preferences="yes")
+
+
+def test_implied_preferences_reach_the_gp_only_when_asked():
+    seen = []
+
+    class RecordingGP(LatentRewardGP):
+        def fit(self, X, preferences, ratings, **options):
+            seen.append(sorted(map(tuple, np.asarray(preferences).tolist())))
+            return super().fit(X, preferences, ratings, **options)
+
+    for implied in (False, True):
+        settings = LoopSettings(n_updates=1, first_batch=3, batch=1, n_artificial=50, context_low=0.0,
+                                context_high=1.0, optimize_hyperparameters=False, implied_preferences=implied)
+        loop = LearningLoop(toy_policy(), settings, seed=0, gp_factory=RecordingGP)
+        for value in (9, 2, 8):
+            proposal = loop.propose()
+            loop.record_episode(proposal)
+            loop.add_feedback([Rating(proposal.episode_id, value)])
+        loop.update()
+        predicted, _ = loop.gp.predict(loop.inputs())
+        assert predicted[0] > predicted[2] > predicted[1]  # the ratings' order, either way
+    # Ratings only: no preference. Implied: 9 over 2 and 8 over 2; 9 and 8 are not more than a point apart.
+    assert seen == [[], [(0, 1), (2, 1)]]

@@ -157,6 +157,13 @@ def record_from_dict(data: Mapping) -> Record:
     return _KINDS[kind](**{name: data[name] for name in _FIELDS[kind]})
 
 
+#: What ``implied_preferences=True`` adds, in words (``learn --implied-preferences`` prints it beside the results).
+IMPLIED_PREFERENCES_DESCRIPTION = (
+    "every two ratings more than one point apart also enter the GP as a preference of the higher, as the "
+    "authors' code does; each such rating then counts twice"
+)
+
+
 def implied_preferences_from_ratings(ratings: Sequence[Rating], *, min_gap: int = 2) -> list[Preference]:
     """Preferences implied by pairs of ratings: for every two rated episodes whose ratings differ by at least
     ``min_gap`` points (default 2, i.e. "more than one point", as the authors' code does), the higher-rated

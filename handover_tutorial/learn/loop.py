@@ -54,6 +54,9 @@ class LoopSettings:
     optimize_hyperparameters: bool = True  # refit GP hyperparameters by the Laplace evidence at every update
     gp_restarts: int = 2
     reward_mean: float = 5.5  # the GP's constant prior mean, the middle of the 1-10 scale
+    # Also give the GP a preference for every two ratings more than one point apart, as the authors' code does
+    # (feedback.records.to_gp_data). Off: a rating already enters through its own likelihood.
+    implied_preferences: bool = False
 
     def __post_init__(self):
         for name in ("n_updates", "first_batch", "batch", "n_artificial"):
@@ -62,6 +65,8 @@ class LoopSettings:
                 raise ValueError(f"{name} = {value!r} must be a positive integer")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise ValueError(f"epsilon = {self.epsilon!r} must be a positive number")
+        if not isinstance(self.implied_preferences, bool | np.bool_):
+            raise ValueError(f"implied_preferences = {self.implied_preferences!r} must be True or False")
         if not self.context_low < self.context_high:
             raise ValueError(
                 f"context range [{self.context_low}, {self.context_high}] must have context_low < context_high"
@@ -228,7 +233,8 @@ class LearningLoop:
 
     def fit_reward(self) -> LatentRewardGP:
         """Estimate the latent rewards of all E episodes from all feedback so far."""
-        preferences, ratings = to_gp_data(self.records, list(range(self.n_episodes)))
+        preferences, ratings = to_gp_data(self.records, list(range(self.n_episodes)),
+                                          implied_preferences=self.settings.implied_preferences)
         gp = self.gp_factory()
         gp.fit(
             self.inputs(),
