@@ -122,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--eval-episodes", type=_count, default=P.EVALUATION_EPISODES,
                        help="unrated episodes that measure the initial and each learned policy's true quality "
                             f"after learning ({P.EVALUATION_EPISODES}; 0 skips it)")
+    learn.add_argument("--resume", action="store_true",
+                       help="reuse the trials (and the initial policy's evaluation) that an earlier run with the same "
+                            "settings finished in --out, for example one that was interrupted, and run only the rest")
     learn.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     return parser
 

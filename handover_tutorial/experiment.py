@@ -4,10 +4,16 @@ Chapter 8 ("Learning the handover") runs it; ``python -m handover_tutorial learn
 paper's settings (Sec. 4.1): L = 40 episodes before the first update and 10 before each later one, Q = 500
 artificial samples, ε = 0.75, H updates, 5 independent trials.
 
-Two raters are available (``rater=``, described in
-:data:`~handover_tutorial.feedback.rater.RATER_DESCRIPTIONS`): ``"noisy"``, the simulated person of chapter 5, and
-``"exact"``, who rates every episode with its true quality. The exact rater is not in the paper: running both
-shows how much the noise of human feedback costs, apart from what the learner itself can reach.
+Three raters are available (``rater=``, described in
+:data:`~handover_tutorial.feedback.rater.RATER_DESCRIPTIONS`): ``"noisy"``, the simulated person of chapter 5;
+``"exact"``, who rates every episode with its true quality; and ``"firm"``, who also minds a bottle that slides
+through the robot's fingers. The last two are not in the paper: running them beside the first shows how much
+the noise of human feedback costs, apart from what the learner itself can reach, and what the rater's taste does.
+
+With an output folder, each trial is kept there as it finishes (:data:`TRIAL_FILE`), and so is the initial
+policy's evaluation; ``run_experiment(..., resume=True)`` (``learn --resume``) reuses what an interrupted or
+shorter run with the same settings finished, and runs only the rest. A seed's trial is the same bit for bit
+either way, so the summary is too.
 """
 
 from __future__ import annotations
@@ -16,15 +22,17 @@ import argparse
 import json
 import math
 import multiprocessing
+import os
 import pathlib
 import queue as queue_module
 import sys
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 
 import numpy as np
 
+from handover_tutorial import __version__
 from handover_tutorial import params as P
 from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.log import FeedbackLog
@@ -41,6 +49,10 @@ from handover_tutorial.params import (
     PERSON_DESCRIPTIONS,
     PERSON_KINDS,
 )
+
+#: Where an experiment's output folder keeps each finished trial and the initial policy's evaluation.
+TRIAL_FILE = "trial_seed{seed}.json"
+INITIAL_EVALUATION_FILE = "initial_evaluation.json"
 
 #: The GP's inputs in the order of :func:`gp_inputs` (and of its ARD length scales): the context, then ω.
 GP_INPUTS = ("hand_speed", *P.NAMES)
@@ -164,12 +176,15 @@ def one_trial(
     progress_queue=None,
     rater: str = "noisy",
     evaluation_episodes: int = 0,
+    made_with: dict | None = None,
 ) -> TrialResult:
     """One learning trial with the simulated rater (its seed derived from the trial's).
 
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. Writes the trial's feedback log to
     ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given. evaluation_episodes: when > 0, the learned
     policy is then measured on that many unrated episodes (:func:`evaluate_policy`, in ``result.evaluation``).
+    made_with: the experiment's :func:`made_with`; with ``out_dir``, the finished trial is kept there beside it
+    (:data:`TRIAL_FILE`), for :func:`finished_trials`.
     """
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     rater = SimulatedRater.of_kind(rater, seed + 7919)
@@ -203,7 +218,65 @@ def one_trial(
             LinearGaussianPolicy.from_dict(result.policy), evaluation_episodes, runner=runner,
             quality=rater.true_quality, progress=lambda done, total: progress(learned + done, learned + total))
         result = replace(result, evaluation=evaluation)
+    if out_dir is not None and made_with is not None:
+        _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), made_with, result.to_dict())
     return result
+
+
+def made_with(settings: LoopSettings, rater: str = "noisy", person: str = "varied",
+              evaluation_episodes: int = 0) -> dict:
+    """Everything a trial's result depends on besides its seed (JSON-ready): a kept trial is reused only under
+    the same."""
+    return json.loads(json.dumps({"version": __version__, "settings": asdict(settings), "rater": rater,
+                                  "person": person, "evaluation_episodes": int(evaluation_episodes)}))
+
+
+def _keep(path: pathlib.Path, made_with: dict, content: dict) -> None:
+    # Written whole or not at all: a run stopped mid-write leaves no half file behind.
+    part = path.with_name(path.name + ".part")
+    part.write_text(json.dumps({"made_with": made_with, "result": content}))
+    os.replace(part, path)
+
+
+def _differences(kept: dict, wanted: dict) -> str:
+    flat = {}
+    for source, record in (("kept", kept), ("wanted", wanted)):
+        for key, value in record.items():
+            items = value.items() if isinstance(value, dict) else [(None, value)]
+            for name, v in items:
+                flat.setdefault(name or key, {})[source] = v
+    return ", ".join(f"{name} {v.get('kept')!r} there, {v.get('wanted')!r} now"
+                     for name, v in flat.items() if v.get("kept") != v.get("wanted"))
+
+
+def _read_kept(path: pathlib.Path, made_with: dict):
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+        kept, content = data["made_with"], data["result"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"cannot reuse {path}: it is not a result this package kept ({error}); delete it, or "
+                         "run without resume") from None
+    if kept != made_with:
+        raise ValueError(f"cannot reuse {path}: it was made with other settings ({_differences(kept, made_with)}); "
+                         "choose another output folder, or run without resume to replace it")
+    return content
+
+
+def finished_results(out_dir, seeds, made_with: dict) -> tuple[dict[int, TrialResult], dict | None]:
+    """What ``out_dir`` keeps from an earlier run made with ``made_with`` (:func:`made_with`): the finished trials
+    among ``seeds``, by seed, and the initial policy's evaluation (None when not kept or not asked for). A kept
+    result made with other settings, or a file that is not one, raises ValueError naming the file (and the
+    settings that differ); nothing is changed or deleted."""
+    out_dir = pathlib.Path(out_dir)
+    trials = {}
+    for seed in seeds:
+        content = _read_kept(out_dir / TRIAL_FILE.format(seed=seed), made_with)
+        if content is not None:
+            trials[int(seed)] = TrialResult.from_dict(content)
+    initial = _read_kept(out_dir / INITIAL_EVALUATION_FILE, made_with) if made_with["evaluation_episodes"] else None
+    return trials, initial
 
 
 def run_experiment(
@@ -219,6 +292,7 @@ def run_experiment(
     rater: str = "noisy",
     evaluation_episodes: int = 0,
     person: str = "varied",
+    resume: bool = False,
 ) -> dict:
     """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
 
@@ -228,6 +302,10 @@ def run_experiment(
     initial policy and each trial's learned policy are measured on that many unrated episodes
     (:func:`evaluate_policy`). person: one of :data:`PERSON_KINDS`, who takes the bottle in every episode of
     the simulated handover, the evaluations' included ("varied", the paper's situation, for any other runner).
+    out_dir: keeps each trial's feedback log, the finished trials and the initial policy's evaluation.
+    resume: reuse the trials and the evaluation that ``out_dir`` keeps from a run with the same settings
+    (:func:`finished_trials`) and run only the rest; kept results made with other settings raise ValueError
+    before anything runs.
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
@@ -237,17 +315,34 @@ def run_experiment(
                              "another runner brings its own")
         runner = partial(simulate, person=person)
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
+    record = made_with(settings, rater, person, evaluation_episodes)
+    if resume and out_dir is None:
+        raise ValueError("resume = True needs out_dir, the folder of the earlier run")
+    seeds = [seed + k for k in range(n_trials)]
+    evaluation_file = None if out_dir is None else pathlib.Path(out_dir) / INITIAL_EVALUATION_FILE
+    reused, initial = {}, None
+    if resume:
+        reused, initial = finished_results(out_dir, seeds, record)
+        if progress_queue is not None:
+            per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1) + evaluation_episodes
+            for kept in reused:
+                progress_queue.put((kept, per_trial, per_trial))
+            if initial is not None:
+                progress_queue.put(("initial", evaluation_episodes, evaluation_episodes))
     trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue,
-                    rater=rater, evaluation_episodes=evaluation_episodes)
+                    rater=rater, evaluation_episodes=evaluation_episodes, made_with=record)
     job = partial(evaluate_initial_policy, evaluation_episodes, runner=runner, rater=rater,
                   progress_queue=progress_queue)
+    needs_evaluation = evaluation_episodes and initial is None
     # On an executor the initial policy's evaluation runs beside the trials.
-    pending = executor.submit(job) if evaluation_episodes and executor is not None else None
-    results = run_trials(trial, [seed + k for k in range(n_trials)], executor)
-    initial = None
-    if evaluation_episodes:
+    pending = executor.submit(job) if needs_evaluation and executor is not None else None
+    ran = run_trials(trial, [s for s in seeds if s not in reused], executor)
+    by_seed = {**reused, **{r.seed: r for r in ran}}
+    if needs_evaluation:
         initial = pending.result() if pending is not None else job()
-    return summarize(results, settings, rater, initial_evaluation=initial, person=person)
+        if evaluation_file is not None:
+            _keep(evaluation_file, record, initial)
+    return summarize([by_seed[s] for s in seeds], settings, rater, initial_evaluation=initial, person=person)
 
 
 def _check_evaluation_episodes(value) -> int:
@@ -532,6 +627,14 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
                             n_artificial=args.samples, epsilon=args.epsilon,
                             implied_preferences=args.implied_preferences)
     n_eval = args.eval_episodes
+    seeds = [args.seed + k for k in range(args.trials)]
+    reused = []
+    if args.resume:
+        try:  # before anything runs: kept results made with other settings stop the run here
+            reused = sorted(finished_results(out, seeds, made_with(settings, args.rater, args.person, n_eval))[0])
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
     per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1) + n_eval
     context = multiprocessing.get_context("spawn")
     with (context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor,
@@ -540,7 +643,7 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
         job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
                                 executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
-                                evaluation_episodes=n_eval, person=args.person)
+                                evaluation_episodes=n_eval, person=args.person, resume=args.resume)
         done: dict[int | str, int] = {}
         with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
                   disable=args.no_progress, file=sys.stderr) as bar:
@@ -557,5 +660,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
 
     plots.save_experiment_figures(summary, out, examples=example_handovers(summary))
     print(format_table(summary))
+    if args.resume:
+        print(f"reused {len(reused)} finished trial(s) from {out}/" + (f" (seeds {', '.join(map(str, reused))})"
+                                                                       if reused else ""))
     print(f"wrote {out / 'summary.json'}, the feedback logs and the figures to {out}/")
     return 0

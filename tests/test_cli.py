@@ -88,6 +88,19 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
                  "feedback_seed0.jsonl", "feedback_seed1.jsonl"):
         assert (out / name).stat().st_size > 0, name
     assert "paper" in result.stdout and "stiffness_rot" in result.stdout
+    # Run again with --resume: both trials and the initial policy's evaluation are reused, the summary is the same.
+    again = run_cli("learn", "--trials", "2", "--updates", "2", "--first-batch", "4", "--batch", "3",
+                    "--samples", "100", "--eval-episodes", "3", "--no-progress", "--implied-preferences",
+                    "--resume", "--out", str(out))
+    assert again.returncode == 0, again.stderr
+    assert f"reused 2 finished trial(s) from {out}/ (seeds 0, 1)" in again.stdout
+    assert json.loads((out / "summary.json").read_text()) == summary
+    # With other settings the kept trials are not reused: one line, status 2, and they are still there.
+    other = run_cli("learn", "--trials", "2", "--updates", "3", "--first-batch", "4", "--batch", "3",
+                    "--samples", "100", "--eval-episodes", "3", "--no-progress", "--implied-preferences",
+                    "--resume", "--out", str(out))
+    assert other.returncode == 2 and "n_updates 2 there, 3 now" in other.stderr
+    assert "Traceback" not in other.stderr and (out / "trial_seed0.json").exists()
 
 
 def test_learn_refuses_bad_numbers():

@@ -7,6 +7,7 @@ here a closed-form stand-in with the same outputs keeps the learning runs short.
 import json
 import math
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -245,6 +246,37 @@ def test_implied_preferences_reach_the_summary_and_the_table():
     assert format_table(summary).splitlines()[0] == f"implied preferences: {IMPLIED_PREFERENCES_DESCRIPTION}"
     plain = run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover)
     assert plain["settings"]["implied_preferences"] is False and "implied" not in format_table(plain)
+
+
+def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(tmp_path):
+    calls = []
+
+    def counting(episode_id, context, omega, seed):
+        calls.append(seed)
+        return synthetic_handover(episode_id, context, omega, seed)
+
+    kept = {"settings": SHORT, "out_dir": str(tmp_path), "evaluation_episodes": 3}
+    first = run_experiment(3, 3, seed=7, runner=synthetic_handover, **kept)
+    assert sorted(p.name for p in tmp_path.glob("*.json")) == [
+        "initial_evaluation.json", "trial_seed7.json", "trial_seed8.json", "trial_seed9.json"]
+    (tmp_path / "trial_seed8.json").unlink()  # as if the run had been stopped before trial 8 finished
+    again = run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
+    assert json.dumps(again) == json.dumps(first)
+    # Only the missing trial ran (its learned policy's evaluation included), not the initial policy's evaluation.
+    assert len(calls) == SHORT.first_batch + SHORT.batch * (SHORT.n_updates - 1) + 3
+    # Kept results made with other settings are refused before anything runs, naming what differs; none is lost.
+    calls.clear()
+    other = {**kept, "settings": replace(SHORT, epsilon=1.5)}
+    with pytest.raises(ValueError, match=r"trial_seed7.json: it was made with other settings \(epsilon 0.75 there, "
+                                         r"1.5 now\); choose another output folder"):
+        run_experiment(3, 3, seed=7, runner=counting, resume=True, **other)
+    assert calls == [] and (tmp_path / "trial_seed7.json").exists()
+    with pytest.raises(ValueError, match="resume = True needs out_dir"):
+        run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, resume=True)
+    (tmp_path / "trial_seed9.json").write_text("{half a fi")
+    with pytest.raises(ValueError, match="trial_seed9.json: it is not a result this package kept"):
+        run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
+    assert calls == []
 
 
 def test_figures_are_written(tmp_path):

@@ -123,6 +123,12 @@ class TrialResult:
             "evaluation": self.evaluation,
         }
 
+    @classmethod
+    def from_dict(cls, data: dict) -> TrialResult:
+        """The inverse of :meth:`to_dict` (e.g. of a trial read back from JSON)."""
+        return cls(seed=int(data["seed"]), updates=[UpdateRecord(**u) for u in data["updates"]],
+                   policy=data["policy"], episodes=list(data["episodes"]), evaluation=data["evaluation"])
+
 
 InputScaling = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
