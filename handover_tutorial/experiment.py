@@ -184,7 +184,7 @@ def one_trial(
     ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given. evaluation_episodes: when > 0, the learned
     policy is then measured on that many unrated episodes (:func:`evaluate_policy`, in ``result.evaluation``).
     made_with: the experiment's :func:`made_with`; with ``out_dir``, the finished trial is kept there beside it
-    (:data:`TRIAL_FILE`), for :func:`finished_trials`.
+    (:data:`TRIAL_FILE`), for :func:`finished_results`.
     """
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     rater = SimulatedRater.of_kind(rater, seed + 7919)
@@ -302,9 +302,10 @@ def run_experiment(
     initial policy and each trial's learned policy are measured on that many unrated episodes
     (:func:`evaluate_policy`). person: one of :data:`PERSON_KINDS`, who takes the bottle in every episode of
     the simulated handover, the evaluations' included ("varied", the paper's situation, for any other runner).
-    out_dir: keeps each trial's feedback log, the finished trials and the initial policy's evaluation.
+    out_dir: keeps each trial's feedback log, the finished trials and the initial policy's evaluation; a run
+    without ``resume`` starts over, so it first removes what the folder keeps for its seeds.
     resume: reuse the trials and the evaluation that ``out_dir`` keeps from a run with the same settings
-    (:func:`finished_trials`) and run only the rest; kept results made with other settings raise ValueError
+    (:func:`finished_results`) and run only the rest; kept results made with other settings raise ValueError
     before anything runs.
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
@@ -321,6 +322,9 @@ def run_experiment(
     seeds = [seed + k for k in range(n_trials)]
     evaluation_file = None if out_dir is None else pathlib.Path(out_dir) / INITIAL_EVALUATION_FILE
     reused, initial = {}, None
+    if out_dir is not None and not resume:
+        for path in [pathlib.Path(out_dir) / TRIAL_FILE.format(seed=s) for s in seeds] + [evaluation_file]:
+            path.unlink(missing_ok=True)
     if resume:
         reused, initial = finished_results(out_dir, seeds, record)
         if progress_queue is not None:

@@ -277,6 +277,10 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     with pytest.raises(ValueError, match="trial_seed9.json: it is not a result this package kept"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
     assert calls == []
+    # A run without resume starts over: it replaces what the folder keeps for its seeds (and only for those).
+    run_experiment(1, 3, seed=7, runner=synthetic_handover, **other)
+    assert json.loads((tmp_path / "trial_seed7.json").read_text())["made_with"]["settings"]["epsilon"] == 1.5
+    assert (tmp_path / "trial_seed9.json").read_text() == "{half a fi"
 
 
 def test_figures_are_written(tmp_path):
