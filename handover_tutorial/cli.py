@@ -117,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--person", choices=P.PERSON_KINDS, default="varied",
                        help="; ".join(f"{kind}: {text}" for kind, text in P.PERSON_DESCRIPTIONS.items())
                        + " (default varied)")
+    learn.add_argument("--initial-std", choices=P.INITIAL_STD_KINDS, default="paper",
+                       help="; ".join(f"{kind}: {text}" for kind, text in P.INITIAL_STD_DESCRIPTIONS.items())
+                       + " (default paper)")
     learn.add_argument("--implied-preferences", action="store_true",
                        help=f"{IMPLIED_PREFERENCES_DESCRIPTION} (default: off, the ratings count once)")
     learn.add_argument("--eval-episodes", type=_count, default=P.EVALUATION_EPISODES,

@@ -138,13 +138,14 @@ def evaluate_policy(policy: LinearGaussianPolicy, n_episodes: int = EVALUATION_E
 
 
 def evaluate_initial_policy(n_episodes: int = EVALUATION_EPISODES, *, runner=simulate, rater: str = "noisy",
-                            progress_queue=None) -> dict:
-    """:func:`evaluate_policy` of the paper's initial policy, with the rater kind's true quality."""
+                            progress_queue=None, initial_std: str = "paper") -> dict:
+    """:func:`evaluate_policy` of the paper's initial policy (with ``initial_std``'s exploration), with the rater
+    kind's true quality."""
     def progress(done, total):
         if progress_queue is not None:
             progress_queue.put(("initial", done, total))
 
-    return evaluate_policy(LinearGaussianPolicy.initial(), n_episodes, runner=runner,
+    return evaluate_policy(LinearGaussianPolicy.initial(initial_std), n_episodes, runner=runner,
                            quality=SimulatedRater.of_kind(rater, 0).true_quality, progress=progress)
 
 
@@ -177,6 +178,7 @@ def one_trial(
     rater: str = "noisy",
     evaluation_episodes: int = 0,
     made_with: dict | None = None,
+    initial_std: str = "paper",
 ) -> TrialResult:
     """One learning trial with the simulated rater (its seed derived from the trial's).
 
@@ -184,7 +186,8 @@ def one_trial(
     ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given. evaluation_episodes: when > 0, the learned
     policy is then measured on that many unrated episodes (:func:`evaluate_policy`, in ``result.evaluation``).
     made_with: the experiment's :func:`made_with`; with ``out_dir``, the finished trial is kept there beside it
-    (:data:`TRIAL_FILE`), for :func:`finished_results`.
+    (:data:`TRIAL_FILE`), for :func:`finished_results`. initial_std: the initial policy's exploration, one of
+    :data:`~handover_tutorial.params.INITIAL_STD_KINDS`.
     """
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     rater = SimulatedRater.of_kind(rater, seed + 7919)
@@ -204,7 +207,7 @@ def one_trial(
     result = run_trial(
         run,
         _LoggedRater(rater, log),
-        LinearGaussianPolicy.initial(),
+        LinearGaussianPolicy.initial(initial_std),
         settings,
         seed,
         input_scaling=gp_inputs,
@@ -224,11 +227,12 @@ def one_trial(
 
 
 def made_with(settings: LoopSettings, rater: str = "noisy", person: str = "varied",
-              evaluation_episodes: int = 0) -> dict:
+              evaluation_episodes: int = 0, initial_std: str = "paper") -> dict:
     """Everything a trial's result depends on besides its seed (JSON-ready): a kept trial is reused only under
     the same."""
     return json.loads(json.dumps({"version": __version__, "settings": asdict(settings), "rater": rater,
-                                  "person": person, "evaluation_episodes": int(evaluation_episodes)}))
+                                  "person": person, "evaluation_episodes": int(evaluation_episodes),
+                                  "initial_std": initial_std}))
 
 
 def _keep(path: pathlib.Path, made_with: dict, content: dict) -> None:
@@ -293,6 +297,7 @@ def run_experiment(
     evaluation_episodes: int = 0,
     person: str = "varied",
     resume: bool = False,
+    initial_std: str = "paper",
 ) -> dict:
     """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
 
@@ -306,9 +311,11 @@ def run_experiment(
     without ``resume`` starts over, so it first removes what the folder keeps for its seeds.
     resume: reuse the trials and the evaluation that ``out_dir`` keeps from a run with the same settings
     (:func:`finished_results`) and run only the rest; kept results made with other settings raise ValueError
-    before anything runs.
+    before anything runs. initial_std: the initial policy's exploration, one of
+    :data:`~handover_tutorial.params.INITIAL_STD_KINDS` (``"paper"``, Sec. 4.1, or the authors' code's).
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
+    LinearGaussianPolicy.initial(initial_std)  # and so does a wrong initial std
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     if _check_person(person) != "varied":
         if runner is not simulate:
@@ -316,7 +323,7 @@ def run_experiment(
                              "another runner brings its own")
         runner = partial(simulate, person=person)
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
-    record = made_with(settings, rater, person, evaluation_episodes)
+    record = made_with(settings, rater, person, evaluation_episodes, initial_std)
     if resume and out_dir is None:
         raise ValueError("resume = True needs out_dir, the folder of the earlier run")
     seeds = [seed + k for k in range(n_trials)]
@@ -334,9 +341,10 @@ def run_experiment(
             if initial is not None:
                 progress_queue.put(("initial", evaluation_episodes, evaluation_episodes))
     trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue,
-                    rater=rater, evaluation_episodes=evaluation_episodes, made_with=record)
+                    rater=rater, evaluation_episodes=evaluation_episodes, made_with=record,
+                    initial_std=initial_std)
     job = partial(evaluate_initial_policy, evaluation_episodes, runner=runner, rater=rater,
-                  progress_queue=progress_queue)
+                  progress_queue=progress_queue, initial_std=initial_std)
     needs_evaluation = evaluation_episodes and initial is None
     # On an executor the initial policy's evaluation runs beside the trials.
     pending = executor.submit(job) if needs_evaluation and executor is not None else None
@@ -346,7 +354,8 @@ def run_experiment(
         initial = pending.result() if pending is not None else job()
         if evaluation_file is not None:
             _keep(evaluation_file, record, initial)
-    return summarize([by_seed[s] for s in seeds], settings, rater, initial_evaluation=initial, person=person)
+    return summarize([by_seed[s] for s in seeds], settings, rater, initial_evaluation=initial, person=person,
+                     initial_std=initial_std)
 
 
 def _check_evaluation_episodes(value) -> int:
@@ -380,9 +389,10 @@ def shift_in_initial_std(mean, change_per_speed, speed: float = MIDDLE_SPEED) ->
 
 
 def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "noisy", *,
-              initial_evaluation: dict | None = None, person: str = "varied") -> dict:
+              initial_evaluation: dict | None = None, person: str = "varied", initial_std: str = "paper") -> dict:
     """The figures of the paper's Sec. 4.2, averaged over trials (rewards on the 1-10 scale); ``rater`` names
-    the simulated rater that gave the feedback, ``person`` who took the bottle (:data:`PERSON_KINDS`).
+    the simulated rater that gave the feedback, ``person`` who took the bottle (:data:`PERSON_KINDS`),
+    ``initial_std`` the initial policy's exploration (:data:`~handover_tutorial.params.INITIAL_STD_KINDS`).
     initial_evaluation: :func:`evaluate_policy` of the initial policy, to set beside the trials' ``evaluation``
     of their learned policies (both or neither).
 
@@ -443,7 +453,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
             "trials": len(results), "updates": settings.n_updates, "first_batch": settings.first_batch,
             "batch": settings.batch, "artificial_samples": settings.n_artificial, "epsilon": settings.epsilon,
             "rater": rater, "person": _check_person(person),
-            "implied_preferences": bool(settings.implied_preferences),
+            "implied_preferences": bool(settings.implied_preferences), "initial_std": initial_std,
         },
         "arithmetic": describe_arithmetic(),  # same seed, same figures: on which code paths they were made
         "parameter_names": list(P.NAMES),
@@ -521,6 +531,10 @@ def format_table(summary: dict) -> str:
     if person != "varied":
         description = PERSON_DESCRIPTIONS.get(person, "not the paper's situation")
         notes.append(f"person = {person}: {description}")
+    initial_std = settings.get("initial_std", "paper")
+    if initial_std != "paper":
+        description = P.INITIAL_STD_DESCRIPTIONS.get(initial_std, "not the paper's")
+        notes.append(f"initial std = {initial_std}: {description}")
     if settings.get("implied_preferences", False):
         notes.append(f"implied preferences: {IMPLIED_PREFERENCES_DESCRIPTION}")
     if settings["epsilon"] != LoopSettings.epsilon:
@@ -558,8 +572,9 @@ def format_table(summary: dict) -> str:
             row += f"{e['mean']:>20.2f} {_plus_minus(e['sem'])}"
         lines.append(row)
     speed = summary.get("middle_speed", MIDDLE_SPEED)
+    yardstick = "initial std" if initial_std == "paper" else "the paper's initial std"  # shift_in_initial_std's
     lines.append(f"{'learned mean a':<26}{'ours':>9}{'paper':>9}{'initial':>9} {'A (per m/s)':>12}{'paper':>9}"
-                 f"  moved at {speed:g} m/s (initial std)")
+                 f"  moved at {speed:g} m/s ({yardstick})")
     ours_shift = shift_in_initial_std(summary["learned_mean"], summary["learned_A"], speed)
     paper_shift = shift_in_initial_std(summary["paper"]["learned_mean"], summary["paper"]["learned_A"], speed)
     for k, p in enumerate(P.PARAMETERS):
@@ -635,7 +650,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
     reused = []
     if args.resume:
         try:  # before anything runs: kept results made with other settings stop the run here
-            reused = sorted(finished_results(out, seeds, made_with(settings, args.rater, args.person, n_eval))[0])
+            record = made_with(settings, args.rater, args.person, n_eval, args.initial_std)
+            reused = sorted(finished_results(out, seeds, record)[0])
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
@@ -647,7 +663,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
         job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
                                 executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
-                                evaluation_episodes=n_eval, person=args.person, resume=args.resume)
+                                evaluation_episodes=n_eval, person=args.person, resume=args.resume,
+                                initial_std=args.initial_std)
         done: dict[int | str, int] = {}
         with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
                   disable=args.no_progress, file=sys.stderr) as bar:

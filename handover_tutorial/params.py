@@ -57,6 +57,18 @@ _BY_NAME = {p.name: p for p in PARAMETERS}
 INITIAL_MEAN = np.array([p.initial_mean for p in PARAMETERS])
 INITIAL_STD = np.array([p.initial_std for p in PARAMETERS])
 INITIAL_COV = np.diag(INITIAL_STD**2)
+#: The initial standard deviations in the authors' public code (repository karkuspeter/Handover), in the same units
+#: and order: wider than the paper's for all but d_min and d_max, about a quarter of each safe range for the
+#: stiffnesses and the slope. The paper's text gives INITIAL_STD.
+AUTHORS_INITIAL_STD = np.array([1.12, 112.0, 125.0, 112.0, 1.12, 50.0, 125.0])
+#: The initial exploration the experiment offers (``learn --initial-std``), by name, with what each is.
+INITIAL_STDS = {"paper": INITIAL_STD, "authors": AUTHORS_INITIAL_STD}
+INITIAL_STD_DESCRIPTIONS = {
+    "paper": "the paper's initial standard deviations (Sec. 4.1: 0.5, 50, 75, 50, 0.5, 50, 150)",
+    "authors": "the initial standard deviations of the authors' public code (1.12, 112, 125, 112, 1.12, 50, 125), "
+               "around the paper's initial mean: not the paper's text",
+}
+INITIAL_STD_KINDS = tuple(INITIAL_STDS)
 LOWER = np.array([p.low for p in PARAMETERS])
 UPPER = np.array([p.high for p in PARAMETERS])
 

@@ -114,6 +114,7 @@ def test_learn_refuses_bad_numbers():
     (["--epsilon", "big"], "'big' is not a number"),
     (["--rater", "perfect"], "invalid choice: 'perfect'"),
     (["--person", "tall"], "invalid choice: 'tall'"),
+    (["--initial-std", "wide"], "invalid choice: 'wide'"),
     (["--eval-episodes", "-1"], "-1 must be at least 0"),
     (["--eval-episodes", "many"], "'many' is not an integer"),
 ])

@@ -283,6 +283,21 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     assert (tmp_path / "trial_seed9.json").read_text() == "{half a fi"
 
 
+def test_the_initial_std_reaches_the_trials_the_summary_and_the_table():
+    summary = run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover, initial_std="authors",
+                             evaluation_episodes=2)
+    assert summary["settings"]["initial_std"] == "authors"
+    first_policy = np.array(summary["trials"][0]["policies"][0]["Sigma"])
+    np.testing.assert_array_equal(np.diag(first_policy), P.AUTHORS_INITIAL_STD**2)
+    table = format_table(summary)
+    assert table.splitlines()[0] == f"initial std = authors: {P.INITIAL_STD_DESCRIPTIONS['authors']}"
+    assert "moved at 0.55 m/s (the paper's initial std)" in table
+    plain = format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))
+    assert "initial std =" not in plain and "moved at 0.55 m/s (initial std)" in plain
+    with pytest.raises(ValueError, match="initial std = 'wide' is not one of"):
+        run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, initial_std="wide")
+
+
 def test_figures_are_written(tmp_path):
     from handover_tutorial import plots
 

@@ -33,6 +33,21 @@ def test_initial_policy_has_the_papers_values():
     np.testing.assert_array_equal(m[0], m[1])
 
 
+def test_the_authors_initial_exploration_is_wider_around_the_same_mean():
+    pol = LinearGaussianPolicy.initial("authors")
+    np.testing.assert_array_equal(pol.a, LinearGaussianPolicy.initial().a)
+    np.testing.assert_array_equal(np.diag(pol.Sigma), np.array([1.12, 112, 125, 112, 1.12, 50, 125]) ** 2)
+    assert np.count_nonzero(pol.Sigma - np.diag(np.diag(pol.Sigma))) == 0
+    # Its samples spread wider: the slope's spread is about 1.12 (clipped at 0 and 7), the paper's 0.5.
+    rng = np.random.default_rng(0)
+    slope = params.NAMES.index("finger_slope")
+    wide = pol.sample(np.full((4000, 1), 0.5), rng)[:, slope]
+    narrow = LinearGaussianPolicy.initial().sample(np.full((4000, 1), 0.5), rng)[:, slope]
+    assert 1.0 < wide.std() < 1.2 and 0.45 < narrow.std() < 0.55
+    with pytest.raises(ValueError, match="initial std = 'wide' is not one of paper, authors"):
+        LinearGaussianPolicy.initial("wide")
+
+
 def test_mean_is_affine_in_the_context_and_accepts_both_context_shapes():
     pol = _toy_policy()
     s = np.array([0.0, 0.5, 1.0])

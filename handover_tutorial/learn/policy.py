@@ -184,14 +184,18 @@ class LinearGaussianPolicy:
         return cls(data["a"], data["A"], data["Sigma"], data.get("lower"), data.get("upper"))
 
     @classmethod
-    def initial(cls) -> LinearGaussianPolicy:
+    def initial(cls, std: str = "paper") -> LinearGaussianPolicy:
         """The paper's initial handover policy (Sec. 4.1), in the paper's units (mm for d_min, d_max).
 
         a = (2.75, 275, 450, 275, 2.5, 200, 600), A = 0 (7x1), Σ = diag(0.5², 50², 75², 50², 0.5², 50², 150²),
         with the safe bounds of :mod:`handover_tutorial.params`. The context is the hand speed s in m/s.
+        std: ``"paper"``, or ``"authors"`` for the wider Σ of the authors' code around the same mean
+        (:data:`handover_tutorial.params.INITIAL_STDS`).
         """
-        return cls(params.INITIAL_MEAN, np.zeros((params.DIM, 1)), params.INITIAL_COV,
-                   params.LOWER, params.UPPER)
+        if std not in params.INITIAL_STDS:
+            raise ValueError(f"initial std = {std!r} is not one of {', '.join(params.INITIAL_STD_KINDS)}")
+        cov = params.INITIAL_COV if std == "paper" else np.diag(params.INITIAL_STDS[std] ** 2)
+        return cls(params.INITIAL_MEAN, np.zeros((params.DIM, 1)), cov, params.LOWER, params.UPPER)
 
     def __repr__(self) -> str:
         return (f"LinearGaussianPolicy(d_ω={self.dim_omega}, d_s={self.dim_context}, "
