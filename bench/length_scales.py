@@ -7,14 +7,16 @@ move it), beside the trial's learned policy on the unrated episodes. Sorted from
 with the mean learned policy of the trials that switched the finger slope off at most once and of the others.
 ``gp_length_scales.png`` in the same folder draws the same numbers.
 
-Writes bench/results/length_scales.json. Run: ``.venv/bin/python bench/length_scales.py runs/paper/summary.json``
-(after ``make run``, or on any other run's summary).
+Writes bench/results/length_scales.json (``--name NAME``: bench/results/NAME.json, so that another run's figures
+do not replace these). Run: ``.venv/bin/python bench/length_scales.py runs/paper/summary.json`` (after ``make run``,
+or on any other run's summary).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -48,7 +50,13 @@ def switched_off(summary: dict) -> tuple[list[str], list[dict]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("summary", type=Path, help="a summary.json written by `learn`")
+    parser.add_argument("--name", default="length_scales",
+                        help="write the figures to bench/results/NAME.json (default length_scales)")
     args = parser.parse_args()
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", args.name):
+        print(f"error: --name {args.name!r} must be letters, digits, _ or - (it names a file in bench/results)",
+              file=sys.stderr)
+        return 2
     try:
         summary = json.loads(args.summary.read_text())
         names, rows = switched_off(summary)
@@ -71,7 +79,7 @@ def main() -> int:
         groups[label] = {"trials": len(values), "learned_policy_mean": float(np.mean(values)) if values else None}
         mean = "-" if not values else f"{np.mean(values):.2f}"
         print(f"{label}: {len(values)} trials, learned policies {mean} on average")
-    write_results("length_scales", {"summary": str(args.summary), "settings": summary.get("settings"),
+    write_results(args.name, {"summary": str(args.summary), "settings": summary.get("settings"),
                                     "at_ceiling_fraction": AT_CEILING, "trials": rows, "groups": groups})
     return 0
 
