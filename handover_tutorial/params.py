@@ -58,8 +58,8 @@ INITIAL_MEAN = np.array([p.initial_mean for p in PARAMETERS])
 INITIAL_STD = np.array([p.initial_std for p in PARAMETERS])
 INITIAL_COV = np.diag(INITIAL_STD**2)
 #: The initial standard deviations in the authors' public code (repository karkuspeter/Handover), in the same units
-#: and order: wider than the paper's for all but d_min and d_max, about a quarter of each safe range for the
-#: stiffnesses and the slope. The paper's text gives INITIAL_STD.
+#: and order: more than twice the paper's for the rotational, x and z stiffness (a quarter of their safe ranges)
+#: and the finger slope, wider for y, the same for d_min, narrower for d_max. The paper's text gives INITIAL_STD.
 AUTHORS_INITIAL_STD = np.array([1.12, 112.0, 125.0, 112.0, 1.12, 50.0, 125.0])
 #: The initial exploration the experiment offers (``learn --initial-std``), by name, with what each is.
 INITIAL_STDS = {"paper": INITIAL_STD, "authors": AUTHORS_INITIAL_STD}
