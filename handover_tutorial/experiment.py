@@ -276,9 +276,15 @@ def finished_results(out_dir, seeds, made_with: dict) -> tuple[dict[int, TrialRe
     out_dir = pathlib.Path(out_dir)
     trials = {}
     for seed in seeds:
-        content = _read_kept(out_dir / TRIAL_FILE.format(seed=seed), made_with)
-        if content is not None:
+        path = out_dir / TRIAL_FILE.format(seed=seed)
+        content = _read_kept(path, made_with)
+        if content is None:
+            continue
+        try:
             trials[int(seed)] = TrialResult.from_dict(content)
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"cannot reuse {path}: its trial is incomplete ({error!r}); delete it, or run without "
+                             "resume") from None
     initial = _read_kept(out_dir / INITIAL_EVALUATION_FILE, made_with) if made_with["evaluation_episodes"] else None
     return trials, initial
 

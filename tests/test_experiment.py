@@ -273,6 +273,11 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     assert calls == [] and (tmp_path / "trial_seed7.json").exists()
     with pytest.raises(ValueError, match="resume = True needs out_dir"):
         run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, resume=True)
+    broken = json.loads((tmp_path / "trial_seed9.json").read_text())
+    del broken["result"]["updates"][0]["kl"]
+    (tmp_path / "trial_seed9.json").write_text(json.dumps(broken))
+    with pytest.raises(ValueError, match="trial_seed9.json: its trial is incomplete"):
+        run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
     (tmp_path / "trial_seed9.json").write_text("{half a fi")
     with pytest.raises(ValueError, match="trial_seed9.json: it is not a result this package kept"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
