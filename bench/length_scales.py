@@ -80,7 +80,7 @@ def main() -> int:
         mean = "-" if not values else f"{np.mean(values):.2f}"
         print(f"{label}: {len(values)} trials, learned policies {mean} on average")
     write_results(args.name, {"summary": str(args.summary), "settings": summary.get("settings"),
-                                    "at_ceiling_fraction": AT_CEILING, "trials": rows, "groups": groups})
+                              "at_ceiling_fraction": AT_CEILING, "trials": rows, "groups": groups})
     return 0
 
 

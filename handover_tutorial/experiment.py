@@ -341,7 +341,7 @@ def run_experiment(
     if resume:
         reused, initial = finished_results(out_dir, seeds, record)
         if progress_queue is not None:
-            per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1) + evaluation_episodes
+            per_trial = settings.total_episodes + evaluation_episodes
             for kept in reused:
                 progress_queue.put((kept, per_trial, per_trial))
             if initial is not None:
@@ -661,7 +661,7 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
-    per_trial = settings.first_batch + settings.batch * (settings.n_updates - 1) + n_eval
+    per_trial = settings.total_episodes + n_eval
     context = multiprocessing.get_context("spawn")
     with (context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor,
           ThreadPoolExecutor(1) as background):

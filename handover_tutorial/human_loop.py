@@ -68,8 +68,8 @@ def episode_seed(seed: int, episode_id: int) -> int:
 
 
 def total_episodes(settings: LoopSettings) -> int:
-    """L before the first update plus L before each later one."""
-    return settings.first_batch + settings.batch * (settings.n_updates - 1)
+    """L before the first update plus L before each later one (:attr:`LoopSettings.total_episodes`)."""
+    return settings.total_episodes
 
 
 def answered_episode(record: Record) -> int:

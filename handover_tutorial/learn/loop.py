@@ -76,6 +76,11 @@ class LoopSettings:
         """L for the batch collected before update ``update`` (0-based)."""
         return self.first_batch if update == 0 else self.batch
 
+    @property
+    def total_episodes(self) -> int:
+        """The episodes of one trial: L before the first update plus L before each later one."""
+        return self.first_batch + self.batch * (self.n_updates - 1)
+
 
 @dataclass(frozen=True)
 class Proposal:
@@ -339,7 +344,7 @@ def run_trial(
     """
     loop = LearningLoop(policy, settings, seed, input_scaling=input_scaling, gp_factory=gp_factory)
     settings = loop.settings
-    total = settings.first_batch + settings.batch * (settings.n_updates - 1)
+    total = settings.total_episodes
     previous = None
     episodes: list[dict] = []
     episode_seeds = np.random.default_rng([seed, 1]).integers(2**31, size=total)

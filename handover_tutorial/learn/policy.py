@@ -194,8 +194,8 @@ class LinearGaussianPolicy:
         """
         if std not in params.INITIAL_STDS:
             raise ValueError(f"initial std = {std!r} is not one of {', '.join(params.INITIAL_STD_KINDS)}")
-        cov = params.INITIAL_COV if std == "paper" else np.diag(params.INITIAL_STDS[std] ** 2)
-        return cls(params.INITIAL_MEAN, np.zeros((params.DIM, 1)), cov, params.LOWER, params.UPPER)
+        return cls(params.INITIAL_MEAN, np.zeros((params.DIM, 1)), np.diag(params.INITIAL_STDS[std] ** 2),
+                   params.LOWER, params.UPPER)
 
     def __repr__(self) -> str:
         return (f"LinearGaussianPolicy(d_ω={self.dim_omega}, d_s={self.dim_context}, "
