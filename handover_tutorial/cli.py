@@ -16,6 +16,7 @@ from handover_tutorial import __version__
 from handover_tutorial import params as P
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
+from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS
 
 EXIT_USAGE = 2
 
@@ -122,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
                        + " (default paper)")
     learn.add_argument("--implied-preferences", action="store_true",
                        help=f"{IMPLIED_PREFERENCES_DESCRIPTION} (default: off, the ratings count once)")
+    learn.add_argument("--artificial-rewards", choices=tuple(ARTIFICIAL_REWARDS), default="mean",
+                       help="; ".join(f"{kind}: {text}" for kind, text in ARTIFICIAL_REWARDS.items())
+                       + " (default mean)")
     learn.add_argument("--eval-episodes", type=_count, default=P.EVALUATION_EPISODES,
                        help="unrated episodes that measure the initial and each learned policy's true quality "
                             f"after learning ({P.EVALUATION_EPISODES}; 0 skips it)")

@@ -38,7 +38,7 @@ from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
-from handover_tutorial.learn.loop import LoopSettings, TrialResult, run_trial, run_trials
+from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.params import (
     ABOUT_PAPER_FINAL_REWARD,
@@ -460,6 +460,7 @@ def summarize(results: list[TrialResult], settings: LoopSettings, rater: str = "
             "batch": settings.batch, "artificial_samples": settings.n_artificial, "epsilon": settings.epsilon,
             "rater": rater, "person": _check_person(person),
             "implied_preferences": bool(settings.implied_preferences), "initial_std": initial_std,
+            "artificial_rewards": settings.artificial_rewards,
         },
         "arithmetic": describe_arithmetic(),  # same seed, same figures: on which code paths they were made
         "parameter_names": list(P.NAMES),
@@ -543,6 +544,9 @@ def format_table(summary: dict) -> str:
         notes.append(f"initial std = {initial_std}: {description}")
     if settings.get("implied_preferences", False):
         notes.append(f"implied preferences: {IMPLIED_PREFERENCES_DESCRIPTION}")
+    artificial = settings.get("artificial_rewards", "mean")
+    if artificial != "mean":
+        notes.append(f"artificial rewards = {artificial}: {ARTIFICIAL_REWARDS.get(artificial, 'not the mean')}")
     if settings["epsilon"] != LoopSettings.epsilon:
         notes.append(f"epsilon = {settings['epsilon']:g} (the paper's: {LoopSettings.epsilon:g})")
     has_truth = summary["initial_true_quality"] is not None
@@ -650,7 +654,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
         return 2
     settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
                             n_artificial=args.samples, epsilon=args.epsilon,
-                            implied_preferences=args.implied_preferences)
+                            implied_preferences=args.implied_preferences,
+                            artificial_rewards=args.artificial_rewards)
     n_eval = args.eval_episodes
     seeds = [args.seed + k for k in range(args.trials)]
     reused = []

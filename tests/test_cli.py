@@ -74,11 +74,12 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     out = tmp_path / "run"
     result = run_cli("learn", "--trials", "2", "--updates", "2", "--first-batch", "4", "--batch", "3",
                      "--samples", "100", "--workers", "2", "--eval-episodes", "3", "--no-progress",
-                     "--implied-preferences", "--out", str(out))
+                     "--implied-preferences", "--artificial-rewards", "sample", "--out", str(out))
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["settings"]["trials"] == 2 and len(summary["trials"]) == 2
     assert summary["settings"]["implied_preferences"] is True and "implied preferences:" in result.stdout
+    assert summary["settings"]["artificial_rewards"] == "sample" and "artificial rewards = sample" in result.stdout
     assert [t["episodes"] for t in summary["trials"]] == [[4, 7], [4, 7]]
     # The initial and both learned policies are measured on 3 unrated episodes of the real simulation.
     assert summary["evaluation"]["initial_policy"]["n_episodes"] == 3
@@ -91,7 +92,7 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     # Run again with --resume: both trials and the initial policy's evaluation are reused, the summary is the same.
     again = run_cli("learn", "--trials", "2", "--updates", "2", "--first-batch", "4", "--batch", "3",
                     "--samples", "100", "--eval-episodes", "3", "--no-progress", "--implied-preferences",
-                    "--resume", "--out", str(out))
+                    "--artificial-rewards", "sample", "--resume", "--out", str(out))
     assert again.returncode == 0, again.stderr
     assert f"reused 2 finished trial(s) from {out}/ (seeds 0, 1)" in again.stdout
     assert json.loads((out / "summary.json").read_text()) == summary
@@ -115,6 +116,7 @@ def test_learn_refuses_bad_numbers():
     (["--rater", "perfect"], "invalid choice: 'perfect'"),
     (["--person", "tall"], "invalid choice: 'tall'"),
     (["--initial-std", "wide"], "invalid choice: 'wide'"),
+    (["--artificial-rewards", "median"], "invalid choice: 'median'"),
     (["--eval-episodes", "-1"], "-1 must be at least 0"),
     (["--eval-episodes", "many"], "'many' is not an integer"),
 ])

@@ -339,3 +339,60 @@ def test_model_rejects_bad_settings_and_unfitted_use():
         gp.predict(np.zeros((1, 3)))
     with pytest.raises(ValueError, match="unknown key 'ell'"):
         LatentRewardGP().fit(np.eye(2), [[0, 1]], None, bounds={"ell": (0.1, 1.0)})
+
+
+# --- the joint posterior: covariance and drawn reward functions ---------------------------------------------
+
+
+def _mixed_model(seed=11):
+    rng = np.random.default_rng(seed)
+    X = rng.random((30, 2))
+    f_true = 5.5 + 2.0 * X[:, 0] - 1.5 * X[:, 1]
+    gp = LatentRewardGP(lengthscales=0.4, signal_var=2.0, sigma_p=0.4, sigma_r=0.6)
+    gp.fit(X, _chain_preferences(f_true, rng), (np.arange(0, 30, 3), np.rint(f_true[::3])), optimize=False)
+    return gp, rng
+
+
+def test_joint_covariance_agrees_with_the_variances_and_equals_gp_regression_for_ratings():
+    gp, rng = _mixed_model()
+    Xs = rng.random((7, 2))
+    mu, var = gp.predict(Xs)
+    mu_joint, cov = gp.predict(Xs, full_cov=True)
+    np.testing.assert_allclose(mu_joint, mu, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.diag(cov), var, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cov, cov.T, atol=0)
+    assert np.linalg.eigvalsh(cov).min() > -1e-9
+
+    # ratings only: the closed-form posterior covariance of GP regression
+    X = rng.random((10, 2))
+    r = rng.uniform(1, 10, 10)
+    model = LatentRewardGP(lengthscales=0.5, signal_var=3.0, sigma_r=0.8, mean=5.5, jitter=0.0)
+    model.fit(X, None, (np.arange(10), r), optimize=False)
+    K, Ks, Kss = se_ard(X, X, 0.5, 3.0), se_ard(X, Xs, 0.5, 3.0), se_ard(Xs, Xs, 0.5, 3.0)
+    expected = Kss - Ks.T @ np.linalg.solve(K + 0.64 * np.eye(10), Ks)
+    np.testing.assert_allclose(model.predict(Xs, full_cov=True)[1], expected, rtol=1e-8, atol=1e-10)
+
+
+def test_drawn_reward_functions_have_the_posterior_mean_and_covariance():
+    gp, rng = _mixed_model()
+    Xs = np.vstack([rng.random((5, 2)), [[0.5, 0.5], [0.5, 0.5]]])  # two equal inputs: a singular covariance
+    mu, cov = gp.predict(Xs, full_cov=True)
+    draws = gp.sample(Xs, np.random.default_rng(0), n_samples=20000)
+    assert draws.shape == (20000, 7)
+    np.testing.assert_allclose(draws.mean(axis=0), mu, atol=4 * np.sqrt(cov.diagonal().max() / 20000))
+    np.testing.assert_allclose(np.cov(draws.T), cov, atol=0.05 * cov.diagonal().max())
+    np.testing.assert_allclose(draws[:, 5], draws[:, 6], atol=1e-3)  # one function: equal inputs, equal reward
+    # the same generator state gives the same draw; one draw is a vector
+    one = gp.sample(Xs, np.random.default_rng(3))
+    assert one.shape == (7,)
+    np.testing.assert_array_equal(one, gp.sample(Xs, np.random.default_rng(3)))
+
+
+def test_sampling_refuses_a_seed_that_is_not_a_generator_and_a_bad_count():
+    gp, _ = _mixed_model()
+    with pytest.raises(ValueError, match="rng = 3 must be a numpy Generator"):
+        gp.sample(np.zeros((2, 2)), 3)
+    with pytest.raises(ValueError, match="n_samples = 0 must be a positive integer"):
+        gp.sample(np.zeros((2, 2)), np.random.default_rng(0), n_samples=0)
+    with pytest.raises(ValueError, match="k_star_star must be"):
+        laplace_predict(gp.laplace, np.zeros((30, 2)), np.zeros((3, 3)))

@@ -133,6 +133,20 @@ def test_bad_settings_are_refused():
         LoopSettings(epsilon=-1.0)
     with pytest.raises(ValueError, match="implied_preferences = 'yes' must be True or False"):
         LoopSettings(implied_preferences="yes")
+    with pytest.raises(ValueError, match="artificial_rewards = 'median' is not one of mean, sample"):
+        LoopSettings(artificial_rewards="median")
+
+
+def test_rewards_drawn_from_the_posterior_learn_the_toy_problem_too():
+    from dataclasses import replace
+
+    settings = replace(SETTINGS, artificial_rewards="sample")
+    for seed in (0, 1):
+        drawn = toy_trial(seed, settings)
+        truth = [u.true_quality for u in drawn.updates]
+        assert truth[-1] > truth[0] + 1.5, truth
+    assert drawn.to_dict() == toy_trial(1, settings).to_dict()
+    assert drawn.policy != toy_trial(1).policy  # the drawn rewards are not the predictive mean
 
 
 def test_implied_preferences_reach_the_gp_only_when_asked():

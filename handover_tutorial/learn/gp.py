@@ -17,6 +17,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 
 import numpy as np
+from numpy.linalg import LinAlgError
+from scipy.linalg import cholesky
 from scipy.optimize import minimize
 
 from .kernels import se_ard, se_ard_grad
@@ -208,9 +210,42 @@ class LatentRewardGP:
                 "sigma_p": self.sigma_p, "sigma_r": self.sigma_r,
                 "mean": getattr(self, "mean", self.mean_spec)}
 
-    def predict(self, X_star) -> tuple[np.ndarray, np.ndarray]:
-        """Laplace predictive mean (Q,) and variance (Q,) of the latent reward at X_star (Q, d)."""
+    def predict(self, X_star, *, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Laplace predictive mean (Q,) and variance (Q,) of the latent reward at X_star (Q, d); with
+        ``full_cov=True`` the (Q, Q) joint covariance instead of the variances."""
         result = self._fitted()
         X_star = self._inputs(X_star, "X_star")
         K_star = se_ard(self._X, X_star, self.lengthscales, self.signal_var)
-        return laplace_predict(result, K_star, np.full(len(X_star), self.signal_var))
+        prior = (se_ard(X_star, X_star, self.lengthscales, self.signal_var) if full_cov
+                 else np.full(len(X_star), self.signal_var))
+        return laplace_predict(result, K_star, prior)
+
+    def sample(self, X_star, rng: np.random.Generator, n_samples: int | None = None) -> np.ndarray:
+        """Latent rewards at X_star (Q, d) drawn jointly from the Laplace posterior: one reward function the
+        feedback allows, seen at Q points. Returns (Q,), or (n_samples, Q) when n_samples is given.
+
+        rng: a numpy Generator (the same state gives the same draw). The joint covariance of nearby inputs is
+        nearly singular; a jitter of 1e-10 of the signal variance (raised tenfold until the Cholesky factor exists)
+        keeps it drawable, far below any reward difference that matters.
+        """
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng = {rng!r} must be a numpy Generator (np.random.default_rng(seed))")
+        if n_samples is not None and (not isinstance(n_samples, int | np.integer) or n_samples < 1):
+            raise ValueError(f"n_samples = {n_samples!r} must be a positive integer or None")
+        mean, cov = self.predict(X_star, full_cov=True)
+        factor = _jittered_cholesky(cov, self.signal_var)
+        z = rng.standard_normal((1 if n_samples is None else int(n_samples), len(mean)))
+        draws = mean + z @ factor.T
+        return draws[0] if n_samples is None else draws
+
+
+def _jittered_cholesky(cov: np.ndarray, scale: float) -> np.ndarray:
+    """The lower Cholesky factor of cov + j·I, with j = 1e-10·scale raised tenfold until it exists."""
+    jitter = 1e-10 * scale
+    eye = np.eye(len(cov))
+    for _ in range(12):
+        try:
+            return cholesky(cov + jitter * eye, lower=True)
+        except LinAlgError:
+            jitter *= 10.0
+    raise LinAlgError(f"the predictive covariance is not positive semi-definite even with a jitter of {jitter:g}")

@@ -451,22 +451,31 @@ def laplace_log_evidence(K, result: LaplaceResult, dK=None):
 
 
 def laplace_predict(result: LaplaceResult, K_star, k_star_star) -> tuple[np.ndarray, np.ndarray]:
-    """Laplace predictive mean and variance of the latent reward at Q new inputs.
+    """Laplace predictive mean and variance (or covariance) of the latent reward at Q new inputs.
 
     K_star: (E, Q) prior covariances between the E training inputs and the new ones; k_star_star: (Q,) prior
-    variances at the new inputs. Returns mean (Q,) = m + K*ᵀ â and variance (Q,) = k** − k*ᵀ (K + W⁻¹)⁻¹ k*,
-    the latter as k** − |L⁻¹ G k*|² so that a singular W (items without feedback) needs no W⁻¹.
+    variances at the new inputs, or their (Q, Q) prior covariance matrix. Returns mean (Q,) = m + K*ᵀ â and,
+    for (Q,) variances, the variance (Q,) = k** − diag(K*ᵀ (K + W⁻¹)⁻¹ K*); for a (Q, Q) matrix, the joint
+    covariance (Q, Q) = K** − K*ᵀ (K + W⁻¹)⁻¹ K*. Both use K*ᵀ (K + W⁻¹)⁻¹ K* = VᵀV with V = L⁻¹ G K*, so that a
+    singular W (items without feedback) needs no W⁻¹.
     """
     K_star = np.asarray(K_star, dtype=float)
     k_star_star = np.asarray(k_star_star, dtype=float)
     E = result.f.shape[0]
-    if K_star.ndim != 2 or K_star.shape[0] != E or k_star_star.shape != (K_star.shape[1],):
-        raise ValueError(f"K_star must be (E, Q) with E = {E} and k_star_star (Q,); got shapes {K_star.shape} "
-                         f"and {k_star_star.shape}")
+    if K_star.ndim != 2 or K_star.shape[0] != E:
+        raise ValueError(f"K_star must be (E, Q) with E = {E}; got shape {K_star.shape}")
+    Q = K_star.shape[1]
+    joint = k_star_star.ndim == 2
+    if k_star_star.shape not in ((Q,), (Q, Q)):
+        raise ValueError(f"k_star_star must be ({Q},) prior variances or a ({Q}, {Q}) prior covariance; got shape "
+                         f"{k_star_star.shape}")
     mu = result.mean + K_star.T @ result.a
     if result.chol_b.size == 0:
         return mu, k_star_star.copy()
     Vs = solve_triangular(result.chol_b, result.w_factor.apply(K_star), lower=True)
+    if joint:
+        cov = k_star_star - Vs.T @ Vs
+        return mu, 0.5 * (cov + cov.T)
     var = k_star_star - np.sum(Vs**2, axis=0)
     return mu, np.maximum(var, 0.0)
 

@@ -4,8 +4,9 @@ Chapter 8 runs it on the simulated handover; chapter 7 runs it on a toy problem;
 
 For h = 1..H: observe L contexts s_i ~ μ(s), draw ω_i ~ π(ω|s_i), run them and collect feedback; estimate the
 latent rewards of all E episodes seen so far with the GP; draw Q artificial pairs s_j ~ μ̂(s), ω_j ~ π(ω|s_j) and
-predict their rewards with the GP; update π with C-REPS on those Q samples. Before each update the loop records
-the policy's performance: the GP's expected latent reward of the newest L episodes.
+predict their rewards with the GP (its predictive mean, or with ``artificial_rewards="sample"`` one reward function
+drawn from its posterior, as the authors' code does); update π with C-REPS on those Q samples. Before each update
+the loop records the policy's performance: the GP's expected latent reward of the newest L episodes.
 
 The loop is written twice over the same state, so that a person can be the rater:
 
@@ -39,6 +40,14 @@ from handover_tutorial.learn.creps import creps_update
 from handover_tutorial.learn.gp import LatentRewardGP
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
+#: How the reward model scores the Q artificial samples, with what each does (printed beside the results). The
+#: paper says "predict ... with reward model" and calls it "generative"; the authors' code draws the rewards.
+ARTIFICIAL_REWARDS = {
+    "mean": "each artificial sample scored by the GP's predictive mean",
+    "sample": "the artificial samples scored by one reward function drawn from the GP's posterior at every "
+              "update, as the authors' code does",
+}
+
 
 @dataclass(frozen=True)
 class LoopSettings:
@@ -57,6 +66,9 @@ class LoopSettings:
     # Also give the GP a preference for every two ratings more than one point apart, as the authors' code does
     # (feedback.records.to_gp_data). Off: a rating already enters through its own likelihood.
     implied_preferences: bool = False
+    # How the GP scores the Q artificial samples: "mean" (its predictive mean) or "sample" (one reward function
+    # drawn jointly from its posterior, as the authors' code does); see ARTIFICIAL_REWARDS.
+    artificial_rewards: str = "mean"
 
     def __post_init__(self):
         for name in ("n_updates", "first_batch", "batch", "n_artificial"):
@@ -67,6 +79,9 @@ class LoopSettings:
             raise ValueError(f"epsilon = {self.epsilon!r} must be a positive number")
         if not isinstance(self.implied_preferences, bool | np.bool_):
             raise ValueError(f"implied_preferences = {self.implied_preferences!r} must be True or False")
+        if self.artificial_rewards not in ARTIFICIAL_REWARDS:
+            raise ValueError(f"artificial_rewards = {self.artificial_rewards!r} is not one of "
+                             f"{', '.join(ARTIFICIAL_REWARDS)}")
         if not self.context_low < self.context_high:
             raise ValueError(
                 f"context range [{self.context_low}, {self.context_high}] must have context_low < context_high"
@@ -281,7 +296,11 @@ class LearningLoop:
         observed = np.array(self.contexts)
         contexts = observed[self.rng.integers(len(observed), size=settings.n_artificial)]
         omegas = self.policy.sample(contexts, self.rng)
-        rewards, _ = gp.predict(self.input_scaling(contexts, omegas))
+        artificial = self.input_scaling(contexts, omegas)
+        if settings.artificial_rewards == "sample":
+            rewards = gp.sample(artificial, self.rng)
+        else:
+            rewards, _ = gp.predict(artificial)
         before = self.policy.to_dict()
         self.policy, diagnostics = creps_update(self.policy, contexts, omegas, rewards, settings.epsilon)
 
