@@ -177,7 +177,7 @@ def one_trial(
     progress_queue=None,
     rater: str = "noisy",
     evaluation_episodes: int = 0,
-    made_with: dict | None = None,
+    kept_with: dict | None = None,
     initial_std: str = "paper",
 ) -> TrialResult:
     """One learning trial with the simulated rater (its seed derived from the trial's).
@@ -185,7 +185,7 @@ def one_trial(
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. Writes the trial's feedback log to
     ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given. evaluation_episodes: when > 0, the learned
     policy is then measured on that many unrated episodes (:func:`evaluate_policy`, in ``result.evaluation``).
-    made_with: the experiment's :func:`made_with`; with ``out_dir``, the finished trial is kept there beside it
+    kept_with: the experiment's :func:`made_with`; with ``out_dir``, the finished trial is kept there beside it
     (:data:`TRIAL_FILE`), for :func:`finished_results`. initial_std: the initial policy's exploration, one of
     :data:`~handover_tutorial.params.INITIAL_STD_KINDS`.
     """
@@ -221,8 +221,8 @@ def one_trial(
             LinearGaussianPolicy.from_dict(result.policy), evaluation_episodes, runner=runner,
             quality=rater.true_quality, progress=lambda done, total: progress(learned + done, learned + total))
         result = replace(result, evaluation=evaluation)
-    if out_dir is not None and made_with is not None:
-        _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), made_with, result.to_dict())
+    if out_dir is not None and kept_with is not None:
+        _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), kept_with, result.to_dict())
     return result
 
 
@@ -235,10 +235,10 @@ def made_with(settings: LoopSettings, rater: str = "noisy", person: str = "varie
                                   "initial_std": initial_std}))
 
 
-def _keep(path: pathlib.Path, made_with: dict, content: dict) -> None:
+def _keep(path: pathlib.Path, record: dict, content: dict) -> None:
     # Written whole or not at all: a run stopped mid-write leaves no half file behind.
     part = path.with_name(path.name + ".part")
-    part.write_text(json.dumps({"made_with": made_with, "result": content}))
+    part.write_text(json.dumps({"made_with": record, "result": content}))
     os.replace(part, path)
 
 
@@ -253,7 +253,7 @@ def _differences(kept: dict, wanted: dict) -> str:
                      for name, v in flat.items() if v.get("kept") != v.get("wanted"))
 
 
-def _read_kept(path: pathlib.Path, made_with: dict):
+def _read_kept(path: pathlib.Path, record: dict):
     if not path.exists():
         return None
     try:
@@ -262,14 +262,14 @@ def _read_kept(path: pathlib.Path, made_with: dict):
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"cannot reuse {path}: it is not a result this package kept ({error}); delete it, or "
                          "run without resume") from None
-    if kept != made_with:
-        raise ValueError(f"cannot reuse {path}: it was made with other settings ({_differences(kept, made_with)}); "
+    if kept != record:
+        raise ValueError(f"cannot reuse {path}: it was made with other settings ({_differences(kept, record)}); "
                          "choose another output folder, or run without resume to replace it")
     return content
 
 
-def finished_results(out_dir, seeds, made_with: dict) -> tuple[dict[int, TrialResult], dict | None]:
-    """What ``out_dir`` keeps from an earlier run made with ``made_with`` (:func:`made_with`): the finished trials
+def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResult], dict | None]:
+    """What ``out_dir`` keeps from an earlier run made with ``record`` (:func:`made_with`): the finished trials
     among ``seeds``, by seed, and the initial policy's evaluation (None when not kept or not asked for). A kept
     result made with other settings, or a file that is not one, raises ValueError naming the file (and the
     settings that differ); nothing is changed or deleted."""
@@ -277,7 +277,7 @@ def finished_results(out_dir, seeds, made_with: dict) -> tuple[dict[int, TrialRe
     trials = {}
     for seed in seeds:
         path = out_dir / TRIAL_FILE.format(seed=seed)
-        content = _read_kept(path, made_with)
+        content = _read_kept(path, record)
         if content is None:
             continue
         try:
@@ -285,7 +285,7 @@ def finished_results(out_dir, seeds, made_with: dict) -> tuple[dict[int, TrialRe
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"cannot reuse {path}: its trial is incomplete ({error!r}); delete it, or run without "
                              "resume") from None
-    initial = _read_kept(out_dir / INITIAL_EVALUATION_FILE, made_with) if made_with["evaluation_episodes"] else None
+    initial = _read_kept(out_dir / INITIAL_EVALUATION_FILE, record) if record["evaluation_episodes"] else None
     return trials, initial
 
 
@@ -347,7 +347,7 @@ def run_experiment(
             if initial is not None:
                 progress_queue.put(("initial", evaluation_episodes, evaluation_episodes))
     trial = partial(one_trial, settings=settings, out_dir=out_dir, runner=runner, progress_queue=progress_queue,
-                    rater=rater, evaluation_episodes=evaluation_episodes, made_with=record,
+                    rater=rater, evaluation_episodes=evaluation_episodes, kept_with=record,
                     initial_std=initial_std)
     job = partial(evaluate_initial_policy, evaluation_episodes, runner=runner, rater=rater,
                   progress_queue=progress_queue, initial_std=initial_std)
