@@ -396,3 +396,12 @@ def test_sampling_refuses_a_seed_that_is_not_a_generator_and_a_bad_count():
         gp.sample(np.zeros((2, 2)), np.random.default_rng(0), n_samples=0)
     with pytest.raises(ValueError, match="k_star_star must be"):
         laplace_predict(gp.laplace, np.zeros((30, 2)), np.zeros((3, 3)))
+
+
+def test_a_covariance_that_no_small_jitter_repairs_is_refused_by_name():
+    from handover_tutorial.learn.gp import _jittered_cholesky
+
+    factor = _jittered_cholesky(np.ones((3, 3)), 1.0)  # rank one: drawable once jittered
+    np.testing.assert_allclose(factor @ factor.T, np.ones((3, 3)), atol=1e-6)
+    with pytest.raises(np.linalg.LinAlgError, match="not positive semi-definite even with a jitter of 10"):
+        _jittered_cholesky(-100.0 * np.eye(2), 1.0)

@@ -243,9 +243,11 @@ def _jittered_cholesky(cov: np.ndarray, scale: float) -> np.ndarray:
     """The lower Cholesky factor of cov + j·I, with j = 1e-10·scale raised tenfold until it exists."""
     jitter = 1e-10 * scale
     eye = np.eye(len(cov))
-    for _ in range(12):
+    for attempt in range(12):
         try:
             return cholesky(cov + jitter * eye, lower=True)
         except LinAlgError:
+            if attempt == 11:
+                raise LinAlgError("the predictive covariance is not positive semi-definite even with a jitter of "
+                                  f"{jitter:g}") from None
             jitter *= 10.0
-    raise LinAlgError(f"the predictive covariance is not positive semi-definite even with a jitter of {jitter:g}")
