@@ -253,6 +253,15 @@ def _differences(kept: dict, wanted: dict) -> str:
                      for name, v in flat.items() if v.get("kept") != v.get("wanted"))
 
 
+def _with_later_defaults(kept):
+    # A setting added to the package after a result was kept is missing from its record. Every new setting's
+    # default does what the package did before the setting existed, so the missing value is that default.
+    if not isinstance(kept, dict) or not isinstance(kept.get("settings"), dict):
+        return kept
+    defaults = made_with(LoopSettings())
+    return {**defaults, **kept, "settings": {**defaults["settings"], **kept["settings"]}}
+
+
 def _read_kept(path: pathlib.Path, record: dict):
     if not path.exists():
         return None
@@ -262,6 +271,7 @@ def _read_kept(path: pathlib.Path, record: dict):
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"cannot reuse {path}: it is not a result this package kept ({error}); delete it, or "
                          "run without resume") from None
+    kept = _with_later_defaults(kept)
     if kept != record:
         raise ValueError(f"cannot reuse {path}: it was made with other settings ({_differences(kept, record)}); "
                          "choose another output folder, or run without resume to replace it")

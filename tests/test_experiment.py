@@ -18,8 +18,10 @@ from handover_tutorial.experiment import (
     MIDDLE_SPEED,
     evaluate_policy,
     evaluation_speeds,
+    finished_results,
     format_table,
     gp_inputs,
+    made_with,
     one_trial,
     run_experiment,
     shift_in_initial_std,
@@ -30,7 +32,7 @@ from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, true_quality
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 from handover_tutorial.learn.gp import DEFAULT_BOUNDS
-from handover_tutorial.learn.loop import LoopSettings
+from handover_tutorial.learn.loop import LoopSettings, TrialResult
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
 
@@ -271,6 +273,15 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
                                          r"1.5 now\); choose another output folder"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **other)
     assert calls == [] and (tmp_path / "trial_seed7.json").exists()
+    # A trial kept before a setting existed ran with that setting's default, and is reused under it.
+    older = json.loads((tmp_path / "trial_seed7.json").read_text())
+    del older["made_with"]["settings"]["artificial_rewards"]
+    (tmp_path / "trial_seed7.json").write_text(json.dumps(older))
+    assert finished_results(tmp_path, [7], made_with(SHORT, evaluation_episodes=3))[0][7].to_dict() == \
+        TrialResult.from_dict(older["result"]).to_dict()
+    with pytest.raises(ValueError, match=r"artificial_rewards 'mean' there, 'sample' now"):
+        finished_results(tmp_path, [7], made_with(replace(SHORT, artificial_rewards="sample"),
+                                                  evaluation_episodes=3))
     with pytest.raises(ValueError, match="resume = True needs out_dir"):
         run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, resume=True)
     broken = json.loads((tmp_path / "trial_seed9.json").read_text())
