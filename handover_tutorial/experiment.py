@@ -256,7 +256,7 @@ def _differences(kept: dict, wanted: dict) -> str:
 def _with_later_defaults(kept):
     # A setting added to the package after a result was kept is missing from its record. Every new setting's
     # default does what the package did before the setting existed, so the missing value is that default.
-    if not isinstance(kept, dict) or not isinstance(kept.get("settings"), dict):
+    if not isinstance(kept.get("settings"), dict):
         return kept
     defaults = made_with(LoopSettings())
     return {**defaults, **kept, "settings": {**defaults["settings"], **kept["settings"]}}
@@ -268,6 +268,8 @@ def _read_kept(path: pathlib.Path, record: dict):
     try:
         data = json.loads(path.read_text())
         kept, content = data["made_with"], data["result"]
+        if not (isinstance(kept, dict) and isinstance(content, dict)):
+            raise TypeError("its record or its result is not a JSON object")
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"cannot reuse {path}: it is not a result this package kept ({error}); delete it, or "
                          "run without resume") from None
