@@ -50,6 +50,10 @@ def _count(text: str) -> int:
     return _integer_at_least(text, 0)
 
 
+def _at_least_two(text: str) -> int:
+    return _integer_at_least(text, 2)
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -58,6 +62,12 @@ def _positive_float(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"{value} must be a finite number > 0")
     return value
+
+
+def _folder(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty name; give the folder to write to, e.g. runs/paper")
+    return text
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -85,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=f"Parameters (paper's units): {names}.",
     )
     episode.add_argument("--speed", type=_speed, default=0.5, help="the person's hand speed in m/s (0.1-1.0)")
-    episode.add_argument("--seed", type=int, default=0, help="random seed of the episode (default 0)")
+    episode.add_argument("--seed", type=_count, default=0,
+                         help="random seed of the episode, an integer >= 0 (default 0)")
     episode.add_argument(
         "--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
         help="override one parameter in the paper's units, e.g. --param stiffness_y=600 (repeatable)",
@@ -102,13 +113,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     learn.add_argument("--trials", type=_positive_int, default=5, help="independent learning trials (5)")
     learn.add_argument("--updates", type=_positive_int, default=10, help="policy updates H per trial (10)")
-    learn.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
+    learn.add_argument("--out", type=_folder, default="runs/paper", help="output folder (default runs/paper)")
     learn.add_argument("--workers", type=_positive_int, default=1, help="trials run in parallel processes (1)")
-    learn.add_argument("--seed", type=int, default=0, help="base seed; trial k uses seed + k (default 0)")
+    learn.add_argument("--seed", type=_count, default=0,
+                       help="base seed, an integer >= 0; trial k uses seed + k (default 0)")
     learn.add_argument("--first-batch", type=_positive_int, default=40,
                        help="episodes L before the first update (the paper's 40)")
     learn.add_argument("--batch", type=_positive_int, default=10, help="episodes L before each later update (10)")
-    learn.add_argument("--samples", type=_positive_int, default=500,
+    learn.add_argument("--samples", type=_at_least_two, default=500,
                        help="artificial samples Q per C-REPS update (the paper's 500)")
     learn.add_argument("--epsilon", type=_positive_float, default=0.75,
                        help="the KL bound of each C-REPS update in nats (the paper's 0.75)")
@@ -142,6 +154,14 @@ def _episode(args: argparse.Namespace) -> int:
         omega = P.validate(P.as_array(overrides))
     except ValueError as error:
         raise UserError(str(error)) from None
+    if args.gui:
+        from handover_tutorial.sim.world import check_display
+
+        try:
+            check_display()
+        except RuntimeError:
+            raise UserError("--gui needs a display, and DISPLAY is not set: run without --gui, or write a "
+                            "replay with --gif FILE") from None
     from handover_tutorial.sim.episode import run_episode  # after validation: a mistake costs no PyBullet start
 
     episode = run_episode(omega, args.speed, seed=args.seed, gui=args.gui)

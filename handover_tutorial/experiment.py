@@ -53,6 +53,9 @@ from handover_tutorial.params import (
 #: Where an experiment's output folder keeps each finished trial and the initial policy's evaluation.
 TRIAL_FILE = "trial_seed{seed}.json"
 INITIAL_EVALUATION_FILE = "initial_evaluation.json"
+#: Each trial's feedback log in the output folder, and the suffix it carries while its trial runs.
+FEEDBACK_FILE = "feedback_seed{seed}.jsonl"
+RUNNING_SUFFIX = ".running"
 
 #: The GP's inputs in the order of :func:`gp_inputs` (and of its ARD length scales): the context, then ω.
 GP_INPUTS = ("hand_speed", *P.NAMES)
@@ -119,6 +122,7 @@ def evaluate_policy(policy: LinearGaussianPolicy, n_episodes: int = EVALUATION_E
     simulated rater's true quality by default; progress(done, total) after each episode.
     Returns {"n_episodes", "mean", "sem" (its standard error, None for one episode), "failures", "seed"}.
     """
+    seed = P.validate_seed(seed)
     speeds = evaluation_speeds(n_episodes)
     quality = quality or true_quality
     rng = np.random.default_rng([seed, 0])
@@ -183,19 +187,24 @@ def one_trial(
     """One learning trial with the simulated rater (its seed derived from the trial's).
 
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. Writes the trial's feedback log to
-    ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given. evaluation_episodes: when > 0, the learned
+    ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given (``….jsonl.running`` until the trial is
+    done). evaluation_episodes: when > 0, the learned
     policy is then measured on that many unrated episodes (:func:`evaluate_policy`, in ``result.evaluation``).
     kept_with: the experiment's :func:`made_with`; with ``out_dir``, the finished trial is kept there beside it
     (:data:`TRIAL_FILE`), for :func:`finished_results`. initial_std: the initial policy's exploration, one of
     :data:`~handover_tutorial.params.INITIAL_STD_KINDS`.
     """
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
+    seed = P.validate_seed(seed)
     rater = SimulatedRater.of_kind(rater, seed + 7919)
     log = None
     if out_dir is not None:
-        path = pathlib.Path(out_dir) / f"feedback_seed{seed}.jsonl"
-        path.unlink(missing_ok=True)
-        log = FeedbackLog(path)
+        # The log grows under a temporary name and replaces an earlier run's log of this seed only when the
+        # trial is done, together with its kept result: a stopped run leaves the earlier trial as it was.
+        log_path = pathlib.Path(out_dir) / FEEDBACK_FILE.format(seed=seed)
+        running = log_path.with_name(log_path.name + RUNNING_SUFFIX)
+        running.unlink(missing_ok=True)
+        log = FeedbackLog(running)
 
     def run(episode_id, context, omega, episode_seed):
         return {**runner(episode_id, context, omega, episode_seed), "omega": list(map(float, omega))}
@@ -221,8 +230,10 @@ def one_trial(
             LinearGaussianPolicy.from_dict(result.policy), evaluation_episodes, runner=runner,
             quality=rater.true_quality, progress=lambda done, total: progress(learned + done, learned + total))
         result = replace(result, evaluation=evaluation)
-    if out_dir is not None and kept_with is not None:
-        _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), kept_with, result.to_dict())
+    if out_dir is not None:
+        os.replace(running, log_path)
+        if kept_with is not None:
+            _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), kept_with, result.to_dict())
     return result
 
 
@@ -326,13 +337,17 @@ def run_experiment(
     (:func:`evaluate_policy`). person: one of :data:`PERSON_KINDS`, who takes the bottle in every episode of
     the simulated handover, the evaluations' included ("varied", the paper's situation, for any other runner).
     out_dir: keeps each trial's feedback log, the finished trials and the initial policy's evaluation; a run
-    without ``resume`` starts over, so it first removes what the folder keeps for its seeds.
+    without ``resume`` starts over and replaces what the folder keeps for its seeds, each file as its new
+    content is complete, so a run stopped half-way leaves the earlier run's unfinished trials as they were.
     resume: reuse the trials and the evaluation that ``out_dir`` keeps from a run with the same settings
     (:func:`finished_results`) and run only the rest; kept results made with other settings raise ValueError
     before anything runs. initial_std: the initial policy's exploration, one of
     :data:`~handover_tutorial.params.INITIAL_STD_KINDS` (``"paper"``, Sec. 4.1, or the authors' code's).
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
+    seed = P.validate_seed(seed)
+    if isinstance(n_trials, bool) or not isinstance(n_trials, int | np.integer) or n_trials < 1:
+        raise ValueError(f"n_trials = {n_trials!r} must be an integer >= 1")
     LinearGaussianPolicy.initial(initial_std)  # and so does a wrong initial std
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     if _check_person(person) != "varied":
@@ -347,9 +362,6 @@ def run_experiment(
     seeds = [seed + k for k in range(n_trials)]
     evaluation_file = None if out_dir is None else pathlib.Path(out_dir) / INITIAL_EVALUATION_FILE
     reused, initial = {}, None
-    if out_dir is not None and not resume:
-        for path in [pathlib.Path(out_dir) / TRIAL_FILE.format(seed=s) for s in seeds] + [evaluation_file]:
-            path.unlink(missing_ok=True)
     if resume:
         reused, initial = finished_results(out_dir, seeds, record)
         if progress_queue is not None:

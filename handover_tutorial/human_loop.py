@@ -110,8 +110,7 @@ class HumanLoopSession:
         frame_size: tuple[int, int] | None = None,
         fps: float | None = None,
     ):
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-            raise ValueError(f"seed = {seed!r} must be a non-negative integer")
+        params.validate_seed(seed)
         self.settings = settings if settings is not None else default_settings()
         if not isinstance(self.settings, LoopSettings):
             raise ValueError(f"settings = {self.settings!r} must be a LoopSettings")

@@ -189,6 +189,13 @@ def validate_speed(speed: float) -> float:
     return speed
 
 
+def validate_seed(seed, name: str = "seed") -> int:
+    """Check a random seed: an integer >= 0 (what numpy's generators accept); returns it as an int."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"{name} = {seed!r} must be an integer >= 0")
+    return int(seed)
+
+
 def clip_to_bounds(omega: np.ndarray) -> np.ndarray:
     """Clip samples (..., 7) to the safe bounds, and keep d_min below d_max by at least 50 mm."""
     omega = np.clip(np.asarray(omega, dtype=float), LOWER, UPPER)

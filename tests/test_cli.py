@@ -1,6 +1,7 @@
 """The command line as a user meets it: JSON on one line, clear errors without tracebacks, the main job."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -43,6 +44,8 @@ def test_param_override_reaches_the_simulation():
         (["--param", "d_min=500", "--param", "d_max=400"], ["d_min = 500", "d_max = 400"]),
         (["--param", "stiffnes_y=400"], ["unknown parameter 'stiffnes_y'", "stiffness_y"]),
         (["--param", "stiffness_y"], ["NAME=VALUE"]),
+        (["--seed", "-5"], ["--seed", "-5 must be at least 0"]),
+        (["--seed", "1.5"], ["--seed", "'1.5' is not an integer"]),
     ],
 )
 def test_mistakes_give_one_clear_line_and_status_2(args, words):
@@ -59,6 +62,15 @@ def test_help_on_every_subcommand(command):
     result = run_cli(*command, "--help")
     assert result.returncode == 0
     assert "usage:" in result.stdout
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the window needs X on Linux only")
+def test_gui_without_a_display_is_one_line_and_status_2():
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    result = subprocess.run([sys.executable, "-m", "handover_tutorial", "episode", "--gui"], capture_output=True,
+                            text=True, timeout=600, env=env)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "error: --gui needs a display, and DISPLAY is not set" in result.stderr and result.stdout == ""
 
 
 def test_gif_replay_is_written(tmp_path):
@@ -119,6 +131,9 @@ def test_learn_refuses_bad_numbers():
     (["--artificial-rewards", "median"], "invalid choice: 'median'"),
     (["--eval-episodes", "-1"], "-1 must be at least 0"),
     (["--eval-episodes", "many"], "'many' is not an integer"),
+    (["--seed", "-3"], "argument --seed: -3 must be at least 0"),
+    (["--samples", "1"], "argument --samples: 1 must be at least 2"),
+    (["--out", " "], "argument --out: an empty name; give the folder to write to"),
 ])
 def test_learn_refuses_a_bad_epsilon_or_rater(args, message):
     result = run_cli("learn", *args)

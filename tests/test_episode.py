@@ -84,6 +84,8 @@ def test_a_successful_episode_ends_with_the_person_holding_the_bottle_away_from_
         ({"params": np.ones(5)}, "5"),
         ({"record_every": 0}, "record_every = 0"),
         ({"contact_stop": -1.0}, "contact_stop = -1"),
+        ({"seed": -1}, "seed = -1 must be an integer >= 0"),
+        ({"seed": 0.5}, "seed = 0.5 must be an integer >= 0"),
     ],
 )
 def test_bad_inputs_raise_value_error_naming_the_value(kwargs, value):

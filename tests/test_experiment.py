@@ -302,6 +302,56 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     assert (tmp_path / "trial_seed9.json").read_text() == "{half a fi"
 
 
+def test_a_run_stopped_half_way_leaves_the_earlier_runs_trials_as_they_were(tmp_path):
+    kept = {"settings": SHORT, "out_dir": str(tmp_path)}
+    run_experiment(2, 3, seed=7, runner=synthetic_handover, **kept)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    assert {"trial_seed7.json", "trial_seed8.json", "feedback_seed7.jsonl", "feedback_seed8.jsonl"} <= set(before)
+
+    class Stopped(Exception):
+        pass
+
+    def stops_in_trial_8(episode_id, context, omega, seed):
+        started.extend([seed] if episode_id == 0 else [])
+        if episode_id == 5 and len(started) == 2:
+            raise Stopped
+        return synthetic_handover(episode_id, context, omega, seed)
+
+    # Without resume and with other settings: trial 7 runs to the end, trial 8 stops after five episodes.
+    started = []
+    other = replace(SHORT, epsilon=1.5)
+    with pytest.raises(Stopped):
+        run_experiment(2, 3, seed=7, runner=stops_in_trial_8, out_dir=str(tmp_path), settings=other)
+    # The finished trial replaced its kept result and its log; the stopped one left trial 8's as they were,
+    # and its own few answers stay beside them under the running name.
+    assert json.loads((tmp_path / "trial_seed7.json").read_text())["made_with"]["settings"]["epsilon"] == 1.5
+    assert (tmp_path / "feedback_seed7.jsonl").read_bytes() != before["feedback_seed7.jsonl"]
+    for name in ("trial_seed8.json", "feedback_seed8.jsonl"):
+        assert (tmp_path / name).read_bytes() == before[name], name
+    assert len(FeedbackLog(tmp_path / "feedback_seed8.jsonl.running", create=False).episodes) == 5
+    # A resumed run with the first settings still reuses trial 8, and refuses trial 7, naming why.
+    with pytest.raises(ValueError, match=r"trial_seed7.json: it was made with other settings \(epsilon 1.5 there"):
+        run_experiment(2, 3, seed=7, runner=synthetic_handover, resume=True, **kept)
+    assert finished_results(tmp_path, [8], made_with(SHORT))[0][8].seed == 8
+    # The next run of trial 8 starts its log afresh.
+    run_experiment(1, 3, seed=8, runner=synthetic_handover, **kept)
+    assert not (tmp_path / "feedback_seed8.jsonl.running").exists()
+    assert (tmp_path / "feedback_seed8.jsonl").read_bytes() == before["feedback_seed8.jsonl"]
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "3"])
+def test_a_bad_seed_is_refused_before_anything_is_written(tmp_path, seed):
+    run_experiment(1, 3, seed=0, runner=synthetic_handover, settings=SHORT, out_dir=str(tmp_path))
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    with pytest.raises(ValueError, match=rf"seed = {seed!r} must be an integer >= 0"):
+        run_experiment(1, 3, seed=seed, runner=synthetic_handover, settings=SHORT, out_dir=str(tmp_path))
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    with pytest.raises(ValueError, match=r"seed = -1 must be an integer >= 0"):
+        evaluate_policy(LinearGaussianPolicy.initial(), 2, seed=-1, runner=synthetic_handover)
+    with pytest.raises(ValueError, match=r"n_trials = 0 must be an integer >= 1"):
+        run_experiment(0, 3, runner=synthetic_handover, settings=SHORT)
+
+
 def test_the_initial_std_reaches_the_trials_the_summary_and_the_table():
     summary = run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover, initial_std="authors",
                              evaluation_episodes=2)

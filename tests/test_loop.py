@@ -135,6 +135,10 @@ def test_bad_settings_are_refused():
         LoopSettings(implied_preferences="yes")
     with pytest.raises(ValueError, match="artificial_rewards = 'median' is not one of mean, sample"):
         LoopSettings(artificial_rewards="median")
+    with pytest.raises(ValueError, match="n_artificial = 1 must be at least 2"):
+        LoopSettings(n_artificial=1)
+    with pytest.raises(ValueError, match="seed = -1 must be an integer >= 0"):
+        LearningLoop(LinearGaussianPolicy.initial(), SETTINGS, seed=-1)
 
 
 def test_rewards_drawn_from_the_posterior_learn_the_toy_problem_too():

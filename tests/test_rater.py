@@ -132,6 +132,8 @@ def test_bad_rater_settings_are_rejected():
             SimulatedRater(0, **kwargs)
     with pytest.raises(ValueError, match="quality_drop"):
         RaterTaste(quality_drop=0.0)
+    with pytest.raises(ValueError, match="seed = -2 must be an integer >= 0"):
+        SimulatedRater(-2)
 
 
 def _population(n, seed):

@@ -37,6 +37,15 @@ def test_world_connects_and_always_disconnects():
     assert not p.isConnected(physicsClientId=client)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the window needs X on Linux only")
+def test_a_window_without_a_display_is_refused_instead_of_ending_the_process(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    world = World(gui=True)
+    with pytest.raises(RuntimeError, match="gui=True needs a display, and DISPLAY is not set"):
+        world.open()
+    assert not world.is_open
+
+
 def test_world_rejects_bad_settings():
     with pytest.raises(ValueError, match="0.5"):
         World(time_step=0.5)

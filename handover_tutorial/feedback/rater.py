@@ -232,7 +232,7 @@ class SimulatedRater:
             )
         if not 0.0 <= p_absolute_mid <= 1.0:
             raise ValueError(f"p_absolute_mid = {p_absolute_mid!r} is a probability in [0, 1]")
-        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(params.validate_seed(seed))
         self.taste = taste
         self.sigma_rating = float(sigma_rating)
         self.sigma_preference = float(sigma_preference)

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from handover_tutorial import params
 from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, to_gp_data
 from handover_tutorial.learn.creps import creps_update
 from handover_tutorial.learn.gp import LatentRewardGP
@@ -75,6 +76,9 @@ class LoopSettings:
             value = getattr(self, name)
             if not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} = {value!r} must be a positive integer")
+        if self.n_artificial < 2:
+            raise ValueError(f"n_artificial = {self.n_artificial!r} must be at least 2: C-REPS weighs samples "
+                             "against each other")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise ValueError(f"epsilon = {self.epsilon!r} must be a positive number")
         if not isinstance(self.implied_preferences, bool | np.bool_):
@@ -177,7 +181,7 @@ class LearningLoop:
     ):
         self.settings = settings or LoopSettings()
         self.policy = policy
-        self.seed = int(seed)
+        self.seed = params.validate_seed(seed)
         self.rng = np.random.default_rng(self.seed)
         self.input_scaling = input_scaling
         self.gp_factory = gp_factory or (lambda: LatentRewardGP(mean=self.settings.reward_mean))

@@ -130,7 +130,7 @@ def run_episode(
         raise ValueError(f"max_time = {max_time} s must be finite and > 0")
     if contact_stop is not None and not (math.isfinite(contact_stop) and contact_stop > 0):
         raise ValueError(f"contact_stop = {contact_stop} N must be finite and > 0 (or None)")
-    seed_value = int(seed)
+    seed_value = skill.validate_seed(seed)
     si = skill.to_si(omega)
     rng = np.random.default_rng(seed_value)
     drawn = Person.draw(rng)

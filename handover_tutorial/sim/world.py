@@ -20,6 +20,8 @@ Settings, and why:
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 
 from .bullet import import_pybullet, pybullet_data_path, stdout_to_stderr, urdf_path
@@ -30,6 +32,20 @@ TIME_STEP = 1.0 / 200.0  # s, one control period
 SUBSTEPS = 3  # physics steps per control period (600 Hz physics)
 SOLVER_ITERATIONS = 50
 GRAVITY = 9.81  # m/s², along -z of the world
+
+
+def check_display() -> None:
+    """Refuse a PyBullet window where there is no screen to open it on.
+
+    On Linux PyBullet's window needs an X display. Without one (a headless server, a remote Jupyter kernel)
+    ``p.connect(p.GUI)`` ends the whole process, a notebook's kernel included, instead of raising; so ask
+    first: RuntimeError when ``DISPLAY`` is not set. Other systems open their window without X.
+    """
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        raise RuntimeError(
+            "gui=True needs a display, and DISPLAY is not set (a machine without a screen, or a remote "
+            "kernel): run without the window (gui=False) and look at rendered frames or a GIF replay instead"
+        )
 
 
 class World:
@@ -74,6 +90,8 @@ class World:
         """Connect and apply the settings; a second call is an error."""
         if self.client >= 0:
             raise RuntimeError("this World is already open")
+        if self.gui:
+            check_display()
         with stdout_to_stderr():
             self.client = p.connect(p.GUI if self.gui else p.DIRECT)
         if self.client < 0:
