@@ -683,6 +683,11 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
     n_eval = args.eval_episodes
     seeds = [args.seed + k for k in range(args.trials)]
     reused = []
+    earlier = [s for s in seeds if (out / TRIAL_FILE.format(seed=s)).exists()]
+    if earlier and not args.resume:
+        print(f"note: {out}/ keeps finished trials of an earlier run for seed(s) {', '.join(map(str, earlier))}; "
+              "this run replaces each when its new trial is done (stop now and add --resume to reuse them)",
+              file=sys.stderr)
     if args.resume:
         try:  # before anything runs: kept results made with other settings stop the run here
             record = made_with(settings, args.rater, args.person, n_eval, args.initial_std)

@@ -114,6 +114,14 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
                     "--resume", "--out", str(out))
     assert other.returncode == 2 and "n_updates 2 there, 3 now" in other.stderr
     assert "Traceback" not in other.stderr and (out / "trial_seed0.json").exists()
+    # Without --resume a run says that it replaces kept trials, and replaces only those of its own seeds.
+    kept_trial_1 = (out / "trial_seed1.json").read_bytes()
+    anew = run_cli("learn", "--trials", "1", "--updates", "1", "--first-batch", "3", "--samples", "20",
+                   "--eval-episodes", "0", "--no-progress", "--out", str(out))
+    assert anew.returncode == 0, anew.stderr
+    assert f"note: {out}/ keeps finished trials of an earlier run for seed(s) 0; this run replaces" in anew.stderr
+    assert (out / "trial_seed1.json").read_bytes() == kept_trial_1
+    assert json.loads((out / "trial_seed0.json").read_text())["made_with"]["settings"]["n_updates"] == 1
 
 
 def test_learn_refuses_bad_numbers():
