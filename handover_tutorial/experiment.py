@@ -187,9 +187,9 @@ def one_trial(
     """One learning trial with the simulated rater (its seed derived from the trial's).
 
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. Writes the trial's feedback log to
-    ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given (``….jsonl.running`` until the trial is
-    done). evaluation_episodes: when > 0, the learned
-    policy is then measured on that many unrated episodes (:func:`evaluate_policy`, in ``result.evaluation``).
+    ``out_dir/feedback_seed<seed>.jsonl`` when ``out_dir`` is given (named ``….jsonl.running`` until the trial
+    is done). evaluation_episodes: when > 0, the learned policy is then measured on that many unrated episodes
+    (:func:`evaluate_policy`, in ``result.evaluation``).
     kept_with: the experiment's :func:`made_with`; with ``out_dir``, the finished trial is kept there beside it
     (:data:`TRIAL_FILE`), for :func:`finished_results`. initial_std: the initial policy's exploration, one of
     :data:`~handover_tutorial.params.INITIAL_STD_KINDS`.
@@ -345,10 +345,10 @@ def run_experiment(
     :data:`~handover_tutorial.params.INITIAL_STD_KINDS` (``"paper"``, Sec. 4.1, or the authors' code's).
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
+    LinearGaussianPolicy.initial(initial_std)  # and so does a wrong initial std
     seed = P.validate_seed(seed)
     if isinstance(n_trials, bool) or not isinstance(n_trials, int | np.integer) or n_trials < 1:
         raise ValueError(f"n_trials = {n_trials!r} must be an integer >= 1")
-    LinearGaussianPolicy.initial(initial_std)  # and so does a wrong initial std
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     if _check_person(person) != "varied":
         if runner is not simulate:
