@@ -77,7 +77,7 @@ def _check_person(person) -> str:
     return person
 
 
-def _person_of_kind(person: str):
+def person_of_kind(person: str):
     """The :class:`~handover_tutorial.sim.human.Person` of a kind, or None when the episode's seed draws one."""
     from handover_tutorial.sim.human import Person
 
@@ -91,7 +91,7 @@ def simulate(episode_id: int, context: np.ndarray, omega: np.ndarray, seed: int,
     the tracker's noise only (:meth:`~handover_tutorial.sim.human.Person.average`)."""
     from handover_tutorial.sim.episode import run_episode
 
-    episode = run_episode(omega, float(context[0]), seed=seed, person=_person_of_kind(person))
+    episode = run_episode(omega, float(context[0]), seed=seed, person=person_of_kind(person))
     return {"speed": float(context[0]), "metrics": episode.metrics.to_dict()}
 
 
@@ -657,7 +657,7 @@ def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: 
 
     learned_a = np.asarray(summary["learned_mean"])
     learned_A = np.asarray(summary["learned_A"])
-    person = _person_of_kind(summary["settings"].get("person", "varied"))
+    person = person_of_kind(summary["settings"].get("person", "varied"))
     examples = {}
     for label, speed in (("static", static_speed), ("dynamic", dynamic_speed)):
         examples[f"initial, {label}"] = run_episode(P.INITIAL_MEAN, speed, seed=seed, person=person)

@@ -10,7 +10,7 @@ from threadpoolctl import threadpool_limits
 
 from handover_tutorial.feedback.records import Preference, Rating
 from handover_tutorial.learn.gp import LatentRewardGP
-from handover_tutorial.learn.loop import LearningLoop, LoopSettings, run_trial, run_trials
+from handover_tutorial.learn.loop import LearningLoop, LoopSettings, episode_seeds, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
 # A hidden optimum that moves with the context, like the handover's parameters move with hand speed.
@@ -77,6 +77,22 @@ def test_update_records_follow_the_papers_table():
     for u in result.updates:
         assert u.kl <= 0.75 * 1.01  # the weights spend at most the bound ε
         assert 1.0 <= u.effective_sample_size <= 100
+
+
+def test_episode_seeds_are_the_seeds_the_trial_ran_its_episodes_with():
+    seen = {}
+
+    def recording(episode_id, context, omega, seed):
+        seen[episode_id] = seed
+        return toy_runner(episode_id, context, omega, seed)
+
+    settings = LoopSettings(n_updates=2, first_batch=6, batch=4, n_artificial=50, context_low=0.0, context_high=1.0,
+                            optimize_hyperparameters=False)
+    run_trial(recording, make_toy_rater(5), toy_policy(), settings, 5)
+    assert list(episode_seeds(5, settings.total_episodes)) == [seen[k] for k in range(settings.total_episodes)]
+    assert len(set(seen.values())) == len(seen)  # every episode meets another person
+    with pytest.raises(ValueError, match="seed = -5 must be an integer >= 0"):
+        episode_seeds(-5, 3)
 
 
 def test_same_seed_same_trial_and_executor_matches_sequential():

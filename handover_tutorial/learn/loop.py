@@ -370,12 +370,12 @@ def run_trial(
     total = settings.total_episodes
     previous = None
     episodes: list[dict] = []
-    episode_seeds = np.random.default_rng([seed, 1]).integers(2**31, size=total)
+    seeds = episode_seeds(seed, total)
     while not loop.done:
         while not loop.batch_complete:
             proposal = loop.propose()
             result = run_episode(proposal.episode_id, proposal.context, proposal.omega,
-                                 int(episode_seeds[proposal.episode_id]))
+                                 int(seeds[proposal.episode_id]))
             quality = true_quality(result, proposal.context) if true_quality else None
             loop.record_episode(proposal, quality)
             loop.add_feedback(rater(proposal.episode_id, result, proposal.context, previous))
@@ -393,6 +393,12 @@ def run_trial(
                 progress(loop.n_episodes, total)
         loop.update()
     return TrialResult(seed=seed, updates=loop.history, policy=loop.policy.to_dict(), episodes=episodes)
+
+
+def episode_seeds(seed: int, n_episodes: int) -> np.ndarray:
+    """The seed that :func:`run_trial` passes to ``run_episode`` for each episode id of trial ``seed``
+    (n_episodes,): with it, any episode of a kept trial can be run again, bit for bit."""
+    return np.random.default_rng([params.validate_seed(seed), 1]).integers(2**31, size=n_episodes)
 
 
 def run_trials(
