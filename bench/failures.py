@@ -30,7 +30,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from results_file import write_results
+from results_file import add_name_option, write_results
 
 from handover_tutorial import params as P
 from handover_tutorial.experiment import TRIAL_FILE, person_of_kind
@@ -94,13 +94,8 @@ def failures(folder: Path) -> tuple[dict[int, float | None], list[dict]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", type=Path, nargs="+", help="output folders of `learn` runs (--out)")
-    parser.add_argument("--name", default="failures",
-                        help="write the figures to bench/results/NAME.json (default failures)")
+    add_name_option(parser, "failures")
     args = parser.parse_args()
-    if not re.fullmatch(r"[A-Za-z0-9_-]+", args.name):
-        print(f"error: --name {args.name!r} must be letters, digits, _ or - (it names a file in bench/results)",
-              file=sys.stderr)
-        return 2
     for folder in args.folders:
         if not folder.is_dir() or not any(kept_trials(folder)):
             print(f"error: {folder} holds no trials kept by `learn` ({TRIAL_FILE.format(seed='<k>')})",

@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
-from results_file import write_results
+from results_file import add_name_option, write_results
 
 from handover_tutorial.experiment import length_scales_per_update
 from handover_tutorial.learn.gp import DEFAULT_BOUNDS
@@ -50,13 +49,8 @@ def switched_off(summary: dict) -> tuple[list[str], list[dict]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("summary", type=Path, help="a summary.json written by `learn`")
-    parser.add_argument("--name", default="length_scales",
-                        help="write the figures to bench/results/NAME.json (default length_scales)")
+    add_name_option(parser, "length_scales")
     args = parser.parse_args()
-    if not re.fullmatch(r"[A-Za-z0-9_-]+", args.name):
-        print(f"error: --name {args.name!r} must be letters, digits, _ or - (it names a file in bench/results)",
-              file=sys.stderr)
-        return 2
     try:
         summary = json.loads(args.summary.read_text())
         names, rows = switched_off(summary)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -20,6 +21,20 @@ def write_results(name: str, figures: dict) -> Path:
     path.write_text(json.dumps(figures, indent=2) + "\n")
     print(f"  written to bench/results/{path.name}")
     return path
+
+
+def add_name_option(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--name NAME``: the benchmark writes bench/results/NAME.json, so that another run's figures do not replace
+    the default ones. NAME must be letters, digits, _ or - (argparse refuses anything else with one line)."""
+
+    def results_name(text: str) -> str:
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", text):
+            raise argparse.ArgumentTypeError(f"{text!r} must be letters, digits, _ or - (it names a file in "
+                                             "bench/results)")
+        return text
+
+    parser.add_argument("--name", type=results_name, default=default,
+                        help=f"write the figures to bench/results/NAME.json (default {default})")
 
 
 def vector_benchmark_options(doc: str, default_seeds: int = 12) -> argparse.Namespace:
