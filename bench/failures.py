@@ -78,7 +78,7 @@ def failures(folder: Path) -> tuple[dict[int, float | None], list[dict]]:
             again = run_episode(omega, speed, seed=int(seeds[episode["episode_id"]]), person=person)
             drawn = again.extra["person"]
             rows.append({
-                "run": folder.name,
+                "run": str(folder),
                 "trial": trial.seed,
                 "episode_id": episode["episode_id"],
                 "speed": speed,
@@ -106,7 +106,7 @@ def main() -> int:
         kept = kept_trials(folder)
         scanned += sum(len(trial.episodes) for _, trial in kept)
         by_seed, found = failures(folder)
-        learned.update({(folder.name, seed): value for seed, value in by_seed.items()})
+        learned.update({(str(folder), seed): value for seed, value in by_seed.items()})
         rows += found
     print(f"{len(rows)} failed episodes of {scanned} in the kept trials of {', '.join(map(str, args.folders))}")
     print(f"run again bit for bit: {sum(r['same_episode'] for r in rows)} of {len(rows)}")
