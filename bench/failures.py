@@ -35,8 +35,11 @@ from results_file import add_name_option, write_results
 from handover_tutorial import params as P
 from handover_tutorial.experiment import TRIAL_FILE, person_of_kind
 from handover_tutorial.learn.loop import TrialResult, episode_seeds
+from handover_tutorial.sim.human import LATERAL_OFFSET_STD
 
 KINDS = ("missed", "knocked out", "held on", "dropped", "unstable")
+#: Where Person.draw clips the person's lateral aim offset (m).
+CLIP = 2 * LATERAL_OFFSET_STD
 
 
 def kind_of(outcome: str, person_gripped: bool) -> str:
@@ -61,14 +64,12 @@ def kept_trials(folder: Path) -> list[tuple[dict, TrialResult]]:
     return sorted(found, key=lambda item: item[1].seed)
 
 
-def failures(folder: Path) -> tuple[dict[int, float | None], list[dict]]:
-    """({trial seed: its learned policy's evaluation or None}, one row per failed episode of the folder's kept
-    trials, run again)."""
+def failures(folder: Path, kept: list[tuple[dict, TrialResult]]) -> list[dict]:
+    """One row per failed episode of the trials ``kept`` in ``folder`` (:func:`kept_trials`), run again."""
     from handover_tutorial.sim.episode import run_episode
 
-    learned, rows = {}, []
-    for record, trial in kept_trials(folder):
-        learned[trial.seed] = None if trial.evaluation is None else trial.evaluation["mean"]
+    rows = []
+    for record, trial in kept:
         seeds = episode_seeds(trial.seed, len(trial.episodes))
         person = person_of_kind(record.get("person", "varied"))
         for episode in trial.episodes:
@@ -88,7 +89,7 @@ def failures(folder: Path) -> tuple[dict[int, float | None], list[dict]]:
                 "lateral_offset_m": drawn["lateral_offset"] if isinstance(drawn, dict) else None,
                 "same_episode": again.metrics.to_dict() == episode["metrics"],
             })
-    return learned, rows
+    return rows
 
 
 def main() -> int:
@@ -96,18 +97,16 @@ def main() -> int:
     parser.add_argument("folders", type=Path, nargs="+", help="output folders of `learn` runs (--out)")
     add_name_option(parser, "failures")
     args = parser.parse_args()
-    for folder in args.folders:
-        if not folder.is_dir() or not any(kept_trials(folder)):
+    kept = {folder: kept_trials(folder) if folder.is_dir() else [] for folder in args.folders}
+    for folder, trials in kept.items():
+        if not trials:
             print(f"error: {folder} holds no trials kept by `learn` ({TRIAL_FILE.format(seed='<k>')})",
                   file=sys.stderr)
             return 2
-    scanned, rows, learned = 0, [], {}
-    for folder in args.folders:
-        kept = kept_trials(folder)
-        scanned += sum(len(trial.episodes) for _, trial in kept)
-        by_seed, found = failures(folder)
-        learned.update({(str(folder), seed): value for seed, value in by_seed.items()})
-        rows += found
+    learned = {(str(folder), trial.seed): None if trial.evaluation is None else trial.evaluation["mean"]
+               for folder, trials in kept.items() for _, trial in trials}
+    scanned = sum(len(trial.episodes) for trials in kept.values() for _, trial in trials)
+    rows = [row for folder, trials in kept.items() for row in failures(folder, trials)]
     print(f"{len(rows)} failed episodes of {scanned} in the kept trials of {', '.join(map(str, args.folders))}")
     print(f"run again bit for bit: {sum(r['same_episode'] for r in rows)} of {len(rows)}")
     by_kind = {}
@@ -119,7 +118,9 @@ def main() -> int:
         if not these:
             print(f"  {kind:<12} 0")
             continue
-        side = f", lateral aim offset {min(offsets) * 1e3:+.1f} to {max(offsets) * 1e3:+.1f} mm" if offsets else ""
+        clipped = sum(abs(o) >= CLIP for o in offsets)
+        side = (f", lateral aim offset {min(offsets) * 1e3:+.1f} to {max(offsets) * 1e3:+.1f} mm ({clipped} at the "
+                f"{CLIP * 1e3:g} mm clip)" if offsets else "")
         print(f"  {kind:<12} {len(these):>3}: hand speed {min(by_kind[kind]['speeds']):.2f}-"
               f"{max(by_kind[kind]['speeds']):.2f} m/s, finger slope {min(by_kind[kind]['finger_slopes']):.2f}-"
               f"{max(by_kind[kind]['finger_slopes']):.2f} counts/N{side}")
@@ -129,6 +130,8 @@ def main() -> int:
     failed = {(r["run"], r["trial"]) for r in rows}
     groups = {"with a failure": [v for k, v in learned.items() if k in failed and v is not None],
               "without": [v for k, v in learned.items() if k not in failed and v is not None]}
+    print("trials with a failure: " + "; ".join(f"{run} {', '.join(str(t) for r, t in sorted(failed) if r == run)}"
+                                                 for run in dict.fromkeys(r for r, _ in sorted(failed))))
     for label, values in groups.items():
         if values:
             print(f"learned policy on the unrated episodes, trials {label}: {np.mean(values):.2f} "

@@ -683,8 +683,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
     n_eval = args.eval_episodes
     seeds = [args.seed + k for k in range(args.trials)]
     reused = []
-    earlier = [s for s in seeds if (out / TRIAL_FILE.format(seed=s)).exists()]
-    if earlier and not args.resume:
+    earlier = [] if args.resume else [s for s in seeds if (out / TRIAL_FILE.format(seed=s)).exists()]
+    if earlier:
         print(f"note: {out}/ keeps finished trials of an earlier run for seed(s) {', '.join(map(str, earlier))}; "
               "this run replaces each when its new trial is done (stop now and add --resume to reuse them)",
               file=sys.stderr)
