@@ -19,6 +19,9 @@ import json
 import sys
 from pathlib import Path
 
+import handover_tutorial  # noqa: F401  (first: the same arithmetic on every CPU)
+
+# isort: split
 import numpy as np
 from results_file import add_name_option, write_results
 

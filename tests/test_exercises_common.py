@@ -91,6 +91,20 @@ def test_call_student_turns_crashes_into_failed_checks():
         common.call_student(broken, np.zeros(2))
 
 
+def test_an_unfinished_earlier_exercise_is_named():
+    """Chapter 6's newton_step calls the student's probit_grad_hess: if that one is unfinished, say so."""
+
+    def probit_grad_hess(f):
+        raise NotImplementedError
+
+    def newton_step(f):
+        return probit_grad_hess(f)
+
+    with pytest.raises(AssertionError, match=r"newton_step could not run: `probit_grad_hess`, which it calls, "
+                                             r"is not implemented yet .* Finish `probit_grad_hess` first"):
+        common.call_student(newton_step, 1.0)
+
+
 def test_call_student_protects_the_inputs():
     data = np.ones(3)
 

@@ -110,7 +110,9 @@ def test_a_complete_last_entry_missing_only_its_newline_is_kept(tmp_path):
 
 
 @pytest.mark.parametrize("bad_line", [b"{not json", b'{"kind":"rating","episode_id":0,"value":11}', b"[1]",
-                                      b'{"kind":"rating","episode_id":42,"value":5}', b""])
+                                      b'{"kind":"rating","episode_id":42,"value":5}',
+                                      b'{"kind":"episode","episode_id":5,"context":0.5,"omega":{"stiffness_x":null}}',
+                                      b'{"kind":["rating"]}', b'{"kind":"rating"}'])
 def test_a_corrupt_line_in_the_middle_names_its_number_and_changes_nothing(tmp_path, bad_line):
     path = tmp_path / "log.jsonl"
     log = FeedbackLog(path)
@@ -192,15 +194,58 @@ def test_create_false_requires_an_existing_file(tmp_path):
     assert not (tmp_path / "missing.jsonl").exists()
 
 
-def test_two_logs_on_one_file_never_interleave_partial_lines(tmp_path):
+def test_blank_lines_carry_nothing_and_are_skipped(tmp_path):
+    path = tmp_path / "log.jsonl"
+    log = FeedbackLog(path)
+    _fill(log, 2)
+    with open(path, "ab") as f:  # e.g. an editor that added empty lines
+        f.write(b"\n   \n" + b'{"kind":"rating","episode_id":0,"value":6}\n\n')
+    before = path.read_bytes()
+    reopened = FeedbackLog(path)
+    assert len(reopened.episodes) == 2 and list(reopened.feedback) == [Rating(0, 6)]
+    assert path.read_bytes() == before
+    reopened.append(Rating(1, 3))
+    assert list(FeedbackLog(path).feedback) == [Rating(0, 6), Rating(1, 3)]
+
+
+def test_a_second_writer_is_refused_and_nothing_is_lost(tmp_path):
+    """Two notebooks on one log would hand out the same episode ids: the one that writes second is stopped."""
     path = tmp_path / "log.jsonl"
     _fill(FeedbackLog(path), 3)
     a, b = FeedbackLog(path), FeedbackLog(path)
-    for i in range(20):
-        a.append(Rating(i % 3, 1 + i % 10))
-        b.append(Preference((i + 1) % 3, i % 3))
-    lines = _assert_valid_jsonl(path)
-    assert len(lines) == 3 + 40
-    merged = FeedbackLog(path)
-    assert sum(isinstance(r, Rating) for r in merged.feedback) == 20
-    assert sum(isinstance(r, Preference) for r in merged.feedback) == 20
+    a.add_episode(a.next_episode_id(), 0.2, params.INITIAL_MEAN, {"outcome": "drop"})
+    a.append(Rating(3, 1))
+    before = path.read_bytes()
+    with pytest.raises(RuntimeError, match="changed on disk since this log object last read or wrote it"):
+        b.add_episode(b.next_episode_id(), 0.9, params.INITIAL_MEAN, METRICS)  # the same id 3
+    with pytest.raises(RuntimeError, match="open the log again"):
+        b.append(Rating(2, 10))
+    assert path.read_bytes() == before and len(_assert_valid_jsonl(path)) == 5
+    again = FeedbackLog(path)  # reopened, it reads what a wrote and goes on from there
+    assert again.next_episode_id() == 4 and list(again.feedback) == [Rating(3, 1)]
+    again.append(Preference(3, 0))
+    with pytest.raises(RuntimeError, match="changed on disk"):
+        a.append(Rating(0, 5))
+
+
+def test_the_same_episode_id_twice_in_a_log_is_an_error_naming_both_lines(tmp_path):
+    path = tmp_path / "log.jsonl"
+    _fill(FeedbackLog(path), 2)  # lines 1 and 2, ids 0 and 1
+    lines = path.read_bytes().splitlines(keepends=True)
+    with open(path, "ab") as f:
+        f.write(lines[1])  # id 1 again, as a second writer of the old format could leave it
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match=r"line 3 is corrupt \(episode 1 was already logged on line 2"):
+        FeedbackLog(path)
+    assert path.read_bytes() == before
+
+
+def test_a_path_that_is_a_folder_or_under_a_file_is_refused_by_name(tmp_path):
+    with pytest.raises(ValueError, match="is a folder, not a file"):
+        FeedbackLog(tmp_path)
+    with pytest.raises(ValueError, match="is a folder, not a file"):
+        FeedbackLog("")
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(ValueError, match="afile is a file, not a folder"):
+        FeedbackLog(tmp_path / "afile" / "log.jsonl")
+    assert (tmp_path / "afile").read_text() == "x"

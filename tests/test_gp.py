@@ -305,6 +305,8 @@ def test_no_feedback_leaves_the_prior():
         ([[-1, 0]], None, 1.0, 1.0, r"index -1"),
         ([[1, 1]], None, 1.0, 1.0, "prefers item 1 over itself"),
         ([[0, 1.5]], None, 1.0, 1.0, "non-integer index 1.5"),
+        (None, (np.array([True, False, True]), [7.0, 2.0, 9.0]), 1.0, 1.0, "not a boolean mask"),
+        (np.array([[True, False]]), None, 1.0, 1.0, "not a boolean mask"),
         ([[0, 1, 2]], None, 1.0, 1.0, r"shape \(N, 2\)"),
         (None, ([0, 1], [3.0, np.nan]), 1.0, 1.0, "rating values contain nan"),
         (None, ([0, 5], [3.0, 4.0]), 1.0, 1.0, "rating indices contains the index 5"),

@@ -144,6 +144,33 @@ def test_importing_the_package_first_pins_the_blas_kernel_on_x86_64_with_avx2():
     assert native["status"].startswith("not pinned") and native["numpy_disabled_features"] == ""
 
 
+def _first_module_level_import(tree: ast.Module, names: set[str]) -> int | None:
+    """Line of the first module-level import of one of ``names`` (top-level package names), or None."""
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            found = {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found = {node.module.split(".")[0]}
+        else:
+            continue
+        if found & names:
+            return node.lineno
+    return None
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "bench").glob("*.py")))
+def test_every_benchmark_imports_the_package_before_numpy(script):
+    # Otherwise the arithmetic is not pinned, and a benchmark that re-runs episodes (bench/failures.py) would
+    # not give the trial's episodes back bit for bit on another CPU.
+    tree = ast.parse((ROOT / "bench" / script).read_text())
+    numerics = _first_module_level_import(tree, {"numpy", "scipy"})
+    if numerics is None:
+        return  # results_file.py: no numerics of its own
+    package = _first_module_level_import(tree, {"handover_tutorial"})
+    assert package is not None and package < numerics, (
+        f"bench/{script} imports numpy or scipy (line {numerics}) before handover_tutorial")
+
+
 def test_both_switches_in_the_environment_read_yes_the_same_way(monkeypatch):
     # HANDOVER_TUTORIAL_TEST (short chapters) and the arithmetic opt-out share one reader of "yes".
     for value in ("1", "true", " Yes ", "ON"):

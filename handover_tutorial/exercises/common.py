@@ -91,11 +91,26 @@ def call_student(function: Callable, *args: Any, what: str | None = None, **kwar
     try:
         return function(*args, **kwargs)
     except NotImplementedError as error:
+        inner = _innermost_function(error)
+        if inner is not None and inner != getattr(function, "__name__", None):
+            raise AssertionError(f"{label} could not run: `{inner}`, which it calls, is not implemented yet (it "
+                                 f"raised NotImplementedError). Finish `{inner}` first.") from error
         raise AssertionError(f"{label} is not implemented yet (it raised NotImplementedError).") from error
     except AssertionError:
         raise
     except Exception as error:  # noqa: BLE001 - any crash of student code is a failed check, with its reason
         raise AssertionError(f"{label} raised {type(error).__name__}: {error}") from error
+
+
+def _innermost_function(error: BaseException) -> str | None:
+    """The name of the function in which ``error`` was raised (the last frame of its traceback), or None."""
+    tb = error.__traceback__
+    if tb is None:
+        return None
+    while tb.tb_next is not None:
+        tb = tb.tb_next
+    name = tb.tb_frame.f_code.co_name
+    return None if name.startswith("<") else name
 
 
 def _describe(value: np.ndarray) -> str:

@@ -5,6 +5,13 @@ rating widget becomes one line, written with a single ``write`` call and ``fsync
 so a crashed kernel loses at most the line being written. On reopening, a torn last line (the bytes of an
 interrupted write, without its newline) is cut away and everything before it is kept; a damaged line anywhere
 else is an error that names its line number, because silently dropping an answer would bias the learning.
+Blank lines carry nothing and are skipped.
+
+One log, one writer: a log object refuses to write once the file has changed under it (another object, another
+notebook or another process wrote to it), because two writers would hand out the same episode ids and pair the
+answers with the wrong episodes; reopening the log reads everything both wrote. Where the platform has
+``fcntl`` (Linux, macOS), each write and the repair of a torn line hold an exclusive lock on the file for the
+moment they take, so the check and the write cannot be split by another process.
 
 Lines, each a JSON object with a "kind":
 
@@ -19,6 +26,7 @@ A learning session resumes from the log alone: :attr:`FeedbackLog.episodes`, :at
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -39,6 +47,11 @@ from handover_tutorial.feedback.records import (
     to_gp_data,
 )
 from handover_tutorial.sim.record import Metrics
+
+try:  # POSIX advisory locks; without them (Windows) the size check alone guards against a second writer
+    import fcntl
+except ImportError:  # pragma: no cover - exercised on Windows only
+    fcntl = None
 
 FORMAT = "handover_tutorial.feedback_log"
 VERSION = 1
@@ -115,8 +128,8 @@ class FeedbackLog:
         for an existing log it must equal the stored header's metadata, or ValueError.
 
     After opening, ``recovered_torn_line`` is True when a torn last line was cut away; ``torn_bytes`` holds
-    the bytes that were removed. Two objects on one file never interleave partial lines (each entry is one
-    ``write`` in append mode), but neither sees the other's entries until reopened.
+    the bytes that were removed. Two objects may read one file, but once one of them has written to it the
+    other refuses to write (RuntimeError, the file untouched) until it is opened again: see the module doc.
     """
 
     def __init__(self, path: str | os.PathLike, *, create: bool = True, metadata: Mapping | None = None):
@@ -125,10 +138,21 @@ class FeedbackLog:
         self.torn_bytes = b""
         self._metadata: dict | None = None
         self._episodes: dict[int, LoggedEpisode] = {}
+        self._episode_lines: dict[int, int] = {}
         self._feedback: list[Record] = []
+        self._size = 0  # the file's length as this object last read or wrote it
+        if not str(path).strip() or self.path.is_dir():
+            raise ValueError(f"feedback log path {str(path)!r} is a folder, not a file; give the log's file name, "
+                             "e.g. feedback_log.jsonl")
         if not self.path.exists():
             if not create:
                 raise FileNotFoundError(f"no feedback log at {self.path} (pass create=True to start one)")
+            for parent in (self.path.parent, *self.path.parent.parents):
+                if parent.exists():
+                    if not parent.is_dir():
+                        raise ValueError(f"cannot create the feedback log {self.path}: {parent} is a file, "
+                                         "not a folder")
+                    break
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.path.touch()
         self._load()
@@ -150,7 +174,33 @@ class FeedbackLog:
     # -- reading ---------------------------------------------------------------------------------------------
 
     def _load(self) -> None:
-        data = self.path.read_bytes()
+        with open(self.path, "rb") as f, _locked(f):
+            data = f.read()
+            self._read(data)
+            self._size = len(data)
+            # Repair the file only once every complete line has been read without error.
+            if self.torn_bytes or (data and not data.endswith(b"\n")):
+                try:
+                    self._size = self._repair(data)
+                except OSError as error:
+                    raise OSError(f"cannot repair the last line of {self.path} ({error.strerror or error}); "
+                                  "the log was left as it is") from None
+
+    def _repair(self, data: bytes) -> int:
+        """Cut a torn last line away, or finish a complete last entry with its newline; returns the new size."""
+        with open(self.path, "r+b") as f:
+            if self.torn_bytes:
+                f.truncate(len(data) - len(self.torn_bytes))
+                size = len(data) - len(self.torn_bytes)
+            else:
+                f.seek(0, os.SEEK_END)
+                f.write(b"\n")
+                size = len(data) + 1
+            f.flush()
+            os.fsync(f.fileno())
+        return size
+
+    def _read(self, data: bytes) -> None:
         lines = data.split(b"\n")
         tail = lines.pop()  # the bytes after the last newline: empty unless the last write was interrupted
         torn = False
@@ -163,37 +213,32 @@ class FeedbackLog:
                 # The whole entry reached the disk but its newline did not: keep it and finish the line.
                 lines.append(tail)
         for number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue  # a blank line carries nothing
             try:
                 entry = json.loads(line)
                 if not isinstance(entry, dict):
                     raise ValueError(f"expected a JSON object, got {type(entry).__name__}")
-                self._ingest(entry, first=number == 1)
-            except ValueError as exc:
+                self._ingest(entry, first=number == 1, number=number)
+            except (ValueError, TypeError, KeyError) as exc:
                 raise ValueError(
                     f"{self.path}: line {number} is corrupt ({exc}); the log was left as it is"
                 ) from None
-        # Repair the file only once every complete line has been read without error.
         if tail and torn:
             self.recovered_torn_line = True
             self.torn_bytes = tail
-            with open(self.path, "r+b") as f:
-                f.truncate(len(data) - len(tail))
-                f.flush()
-                os.fsync(f.fileno())
-        elif tail:
-            with open(self.path, "ab") as f:
-                f.write(b"\n")
-                f.flush()
-                os.fsync(f.fileno())
 
-    def _ingest(self, entry: dict, *, first: bool) -> None:
+    def _ingest(self, entry: dict, *, first: bool, number: int) -> None:
         kind = entry.get("kind")
         if kind == "header":
             if not first:
                 raise ValueError("a header is allowed on the first line only")
             if entry.get("format") != FORMAT or entry.get("version") != VERSION:
                 raise ValueError(f"not a {FORMAT} version {VERSION} header: {entry!r}")
-            self._metadata = dict(entry.get("metadata") or {})
+            metadata = entry.get("metadata") or {}
+            if not isinstance(metadata, dict):
+                raise ValueError(f"the header's metadata must be a JSON object, got {metadata!r}")
+            self._metadata = dict(metadata)
         elif kind == "episode":
             episode = self._make_episode(
                 entry.get("episode_id"),
@@ -202,8 +247,14 @@ class FeedbackLog:
                 entry.get("metrics"),
                 entry.get("extra"),
             )
+            if episode.episode_id in self._episodes:
+                first_line = self._episode_lines[episode.episode_id]
+                raise ValueError(
+                    f"episode {episode.episode_id} was already logged on line {first_line}: two sessions may have "
+                    "written to this log at once, so the answers to that id cannot be told apart")
             self._episodes[episode.episode_id] = episode
-        elif kind in KINDS:
+            self._episode_lines[episode.episode_id] = number
+        elif isinstance(kind, str) and kind in KINDS:
             record = record_from_dict(entry)
             self._check_refers_to_logged(record)
             self._feedback.append(record)
@@ -331,14 +382,37 @@ class FeedbackLog:
 
     def _write(self, entry: dict) -> None:
         data = _encode(entry)
-        # O_APPEND makes every write land at the current end of the file, even with a second writer.
+        # O_APPEND makes every write land at the current end of the file, so two writers never mix their bytes;
+        # the size check refuses to write after someone else did.
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         try:
-            written = os.write(fd, data)
-            os.fsync(fd)
+            with _locked(fd):
+                size = os.fstat(fd).st_size
+                if size != self._size:
+                    raise RuntimeError(
+                        f"{self.path} changed on disk since this log object last read or wrote it ({size} bytes "
+                        f"now, {self._size} then): another session, notebook or process writes to it. Nothing "
+                        "was written; open the log again (FeedbackLog(path)) to read both and go on from there")
+                written = os.write(fd, data)
+                os.fsync(fd)
+                self._size = size + max(written, 0)
         finally:
             os.close(fd)
         if written != len(data):
             raise OSError(
                 f"only {written} of {len(data)} bytes reached {self.path}; the next open recovers it"
             )
+
+
+@contextlib.contextmanager
+def _locked(file):
+    """Hold an exclusive advisory lock on an open file (an object with fileno() or a descriptor), if possible."""
+    if fcntl is None:
+        yield
+        return
+    fd = file if isinstance(file, int) else file.fileno()
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)

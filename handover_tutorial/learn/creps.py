@@ -18,9 +18,10 @@ Choices made here:
   log(min_eta); the log-sum-exp is shifted by its maximum so that a small η cannot overflow;
 - the mean a + A s is fitted by weighted least squares on [1, s] with the ridge on A only (a is not
   penalised), in the raw context units; the baseline features φ only shape V(s);
-- Σ comes from the weighted residuals against the new mean with the unbiased weighting correction
-  Σ = Σ_j p_j r_j r_jᵀ / (1 − Σ_j p_j²), then its eigenvalues are floored (measured in units of the old
-  policy's standard deviations) so that it stays positive definite even when the weights pick one sample.
+- Σ comes from the weighted residuals against the new mean, Σ = Σ_j p_j r_j r_jᵀ / (1 − Σ_j p_j²) (the
+  correction of a weighted covariance; with equal weights, division by Q − 1), then its eigenvalues are floored
+  (measured in units of the old policy's standard deviations) so that it stays positive definite even when the
+  weights pick one sample.
 """
 
 from __future__ import annotations
@@ -145,7 +146,8 @@ def weighted_ml(contexts: np.ndarray, omegas: np.ndarray, weights: np.ndarray, r
 
     contexts: (Q, d_s); omegas: (Q, d_ω); weights: (Q,) nonnegative, summing to one; ridge ≥ 0 is added to the
     weighted context covariance (units of s²) and so shrinks A only. Returns a (d_ω,), A (d_ω, d_s) and the
-    unbiased weighted residual covariance Σ (d_ω, d_ω) (not floored: it may be singular).
+    weighted residual covariance Σ (d_ω, d_ω) with the 1 / (1 − Σ p²) correction (not floored: it may be
+    singular).
     """
     p = np.asarray(weights, dtype=float)
     s_bar = p @ contexts

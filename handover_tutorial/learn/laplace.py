@@ -57,7 +57,10 @@ def _index_array(values, name: str, n_items: int, shape_text: str) -> np.ndarray
     arr = np.asarray(values)
     if arr.size == 0:
         return np.zeros(arr.shape if arr.ndim == 2 else (0,), dtype=np.intp)
-    if arr.dtype.kind not in "iuf" and arr.dtype != bool:
+    if arr.dtype == bool:  # a mask ("these items were rated") would otherwise be read as the indices 0 and 1
+        raise ValueError(f"{name} must be integer indices {shape_text}, not a boolean mask; np.flatnonzero(mask) "
+                         "gives the indices of a mask")
+    if arr.dtype.kind not in "iuf":
         raise ValueError(f"{name} must be integer indices {shape_text}; got dtype {arr.dtype}")
     if arr.dtype.kind == "f":
         if not np.all(np.isfinite(arr)):

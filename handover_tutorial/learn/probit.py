@@ -17,7 +17,8 @@ from scipy.special import erfcx, log_ndtr
 _SQRT_2_OVER_PI = np.sqrt(2.0 / np.pi)
 _HALF_LOG_2PI = 0.5 * np.log(2.0 * np.pi)
 # Below this z, λ(λ + z) is taken from its series: λ + z would lose about log10(z²) digits to cancellation, while
-# the series' first neglected term is of order 1/z⁶ (≈ 1e-12 here).
+# the series' first neglected term is of order 1/z⁸ (≈ 1e-16 here). Just above it the direct h' keeps about five
+# correct digits (h itself about twelve); h' ≈ 2/z³ is then so small that the evidence gradient does not notice.
 _SERIES_BELOW = -100.0
 
 
