@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import pathlib
 import sys
 from collections.abc import Sequence
 
@@ -27,7 +28,12 @@ class UserError(Exception):
 
 def _speed(text: str) -> float:
     try:
-        return P.validate_speed(float(text))
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number; the hand speed must lie in "
+                                         f"[{P.SPEED_MIN}, {P.SPEED_MAX}] m/s") from None
+    try:
+        return P.validate_speed(value)
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
 
@@ -70,6 +76,19 @@ def _folder(text: str) -> str:
     return text
 
 
+def _gif_file(text: str) -> str:
+    # Checked before the episode runs: a bad name must not cost the simulation.
+    path = pathlib.Path(text)
+    if not text.strip() or path.suffix.lower() != ".gif":
+        raise argparse.ArgumentTypeError(f"{text!r} is not a .gif file name, e.g. --gif handover.gif")
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name, e.g. {path / 'handover.gif'}")
+    parent = path.parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"the folder {str(parent)!r} of {text!r} does not exist")
+    return text
+
+
 def _param(text: str) -> tuple[str, float]:
     try:
         return P.parse_assignment(text)
@@ -103,7 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     episode.add_argument("--json", action="store_true", help="print the metrics as one JSON object on one line")
     episode.add_argument("--gui", action="store_true", help="show the episode in a PyBullet window")
-    episode.add_argument("--gif", metavar="FILE", help="write a replay of the episode as an animated GIF")
+    episode.add_argument("--gif", metavar="FILE", type=_gif_file,
+                         help="write a replay of the episode as an animated GIF (a name ending in .gif)")
 
     learn = sub.add_parser(
         "learn",

@@ -291,6 +291,35 @@ def _read_kept(path: pathlib.Path, record: dict):
     return content
 
 
+def _number(value, what: str, *, optional: bool = False) -> None:
+    if value is None and optional:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{what} = {value!r} is not a finite number")
+
+
+def _checked_trial(trial: TrialResult, seed: int, record: dict) -> TrialResult:
+    """The kept trial, if it holds what the summary reads: its seed, every update, the policy, the episodes."""
+    settings = LoopSettings(**record["settings"])
+    if trial.seed != seed:
+        raise ValueError(f"it holds the trial of seed {trial.seed}")
+    if len(trial.updates) != settings.n_updates:
+        raise ValueError(f"it holds {len(trial.updates)} of the {settings.n_updates} updates")
+    for u in trial.updates:
+        for name in ("expected_reward", "expected_reward_std", "kl", "effective_sample_size"):
+            _number(getattr(u, name), f"update {u.update}'s {name}")
+        _number(u.true_quality, f"update {u.update}'s true_quality", optional=True)
+        LinearGaussianPolicy.from_dict(u.policy_after)
+    LinearGaussianPolicy.from_dict(trial.policy)
+    if len(trial.episodes) != settings.total_episodes:
+        raise ValueError(f"it holds {len(trial.episodes)} of the {settings.total_episodes} episodes")
+    if record["evaluation_episodes"]:
+        if not isinstance(trial.evaluation, dict):
+            raise ValueError("its learned policy's evaluation is missing")
+        _number(trial.evaluation.get("mean"), "the learned policy's evaluation mean")
+    return trial
+
+
 def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResult], dict | None]:
     """What ``out_dir`` keeps from an earlier run made with ``record`` (:func:`made_with`): the finished trials
     among ``seeds``, by seed, and the initial policy's evaluation (None when not kept or not asked for). A kept
@@ -304,9 +333,9 @@ def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResul
         if content is None:
             continue
         try:
-            trials[int(seed)] = TrialResult.from_dict(content)
+            trials[int(seed)] = _checked_trial(TrialResult.from_dict(content), int(seed), record)
         except (KeyError, TypeError, ValueError) as error:
-            raise ValueError(f"cannot reuse {path}: its trial is incomplete ({error!r}); delete it, or run without "
+            raise ValueError(f"cannot reuse {path}: its trial is incomplete ({error}); delete it, or run without "
                              "resume") from None
     initial = _read_kept(out_dir / INITIAL_EVALUATION_FILE, record) if record["evaluation_episodes"] else None
     return trials, initial
@@ -666,15 +695,50 @@ def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: 
     return examples
 
 
+def _unusable_folder(out: pathlib.Path) -> str | None:
+    """Why the command line cannot write its results to ``out`` (created if missing), or None if it can."""
+    for folder in (out, *out.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                return f"cannot write to {out}: {folder} is a file, not a folder"
+            break
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        return f"cannot create the output folder {out}: {error.strerror or error}"
+    probe = out / f".write_check_{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        return f"cannot write to the output folder {out}: {error.strerror or error}"
+    if (out / "summary.json").is_dir():
+        return f"{out / 'summary.json'} is a folder; the run writes its summary there"
+    return None
+
+
+def _summary_seeds(path: pathlib.Path) -> list[int] | None:
+    """The trial seeds of the summary an earlier run left at ``path``, or None when there is none to read."""
+    try:
+        return [int(t["seed"]) for t in json.loads(path.read_text())["trials"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _seed_list(seeds: list[int]) -> str:
+    if len(seeds) > 3 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(map(str, seeds))
+
+
 def run_experiment_cli(args: argparse.Namespace) -> int:
     """``python -m handover_tutorial learn``: run, write summary.json, logs and figures, print the table."""
     from tqdm import tqdm
 
     out = pathlib.Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        print(f"error: cannot create the output folder {out}: {error.strerror or error}", file=sys.stderr)
+    problem = _unusable_folder(out)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
                             n_artificial=args.samples, epsilon=args.epsilon,
@@ -687,6 +751,12 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
     if earlier:
         print(f"note: {out}/ keeps finished trials of an earlier run for seed(s) {', '.join(map(str, earlier))}; "
               "this run replaces each when its new trial is done (stop now and add --resume to reuse them)",
+              file=sys.stderr)
+    earlier_seeds = _summary_seeds(out / "summary.json")
+    if earlier_seeds is not None and earlier_seeds != seeds:
+        print(f"note: {out}/summary.json and the figures are those of an earlier run of seed(s) "
+              f"{_seed_list(earlier_seeds)}; this run of seed(s) {_seed_list(seeds)} replaces them when it is done "
+              "(the earlier run's kept trials stay; stop now and choose another --out to keep its summary too)",
               file=sys.stderr)
     if args.resume:
         try:  # before anything runs: kept results made with other settings stop the run here
@@ -716,7 +786,9 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
                 bar.update(n - done.get(key, 0))
                 done[key] = n
         summary = job.result()
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    part = out / "summary.json.part"  # written whole or not at all
+    part.write_text(json.dumps(summary, indent=1))
+    os.replace(part, out / "summary.json")
     from handover_tutorial import plots
 
     plots.save_experiment_figures(summary, out, examples=example_handovers(summary))

@@ -18,6 +18,7 @@ ipywidgets is imported only when a panel is built, so this module imports withou
 
 from __future__ import annotations
 
+import math
 import os
 import weakref
 from collections.abc import Callable, Sequence
@@ -83,6 +84,27 @@ def _default_runner(omega: np.ndarray, speed: float, seed: int):
     return run_episode(omega, speed, seed=seed)
 
 
+def _frame_size(value) -> tuple[int, int]:
+    try:
+        width, height = value
+        ok = all(not isinstance(v, bool) and int(v) == v and 16 <= v <= 4096 for v in (width, height))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"frame_size = {value!r} must be (width, height) in whole pixels, each in [16, 4096]")
+    return int(width), int(height)
+
+
+def _fps(value) -> float:
+    try:
+        fps = float(value) if not isinstance(value, str | bytes | bool) else math.nan
+    except (TypeError, ValueError):
+        fps = math.nan
+    if not (0 < fps <= 60):
+        raise ValueError(f"fps = {value!r} must be a number of frames per second in (0, 60]")
+    return fps
+
+
 class HumanLoopSession:
     """C-REPS with a GP latent reward, taught by a person through the rating panel.
 
@@ -117,8 +139,10 @@ class HumanLoopSession:
         self.seed = int(seed)
         self.runner = runner or _default_runner
         self.render = bool(render)
-        self.frame_size = frame_size or ((160, 120) if TEST_MODE else (320, 240))
-        self.fps = float(fps or (8.0 if TEST_MODE else 15.0))
+        # Checked before the log is opened: a mistake here must not leave a new log behind.
+        self.frame_size = _frame_size(frame_size) if frame_size is not None else (
+            (160, 120) if TEST_MODE else (320, 240))
+        self.fps = _fps(fps) if fps is not None else (8.0 if TEST_MODE else 15.0)
         self.renderer = renderer
         metadata = {"session": "human_loop", "seed": self.seed, "settings": asdict(self.settings)}
         try:

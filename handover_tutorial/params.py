@@ -142,14 +142,34 @@ def as_array(params: Mapping[str, float] | np.ndarray | None = None, **overrides
     elif isinstance(params, Mapping):
         omega = INITIAL_MEAN.copy()
         for name, value in params.items():
-            omega[NAMES.index(parameter(name).name)] = float(value)
+            p = parameter(name)
+            omega[NAMES.index(p.name)] = _number(p, value)
     else:
-        omega = np.asarray(params, dtype=float).copy()
+        try:
+            omega = np.asarray(params, dtype=float).copy()
+        except (TypeError, ValueError):
+            raise ValueError(f"a parameter vector has {DIM} numbers ({', '.join(NAMES)}); got {params!r}") from None
         if omega.shape != (DIM,):
             raise ValueError(f"a parameter vector has {DIM} values ({', '.join(NAMES)}); got shape {omega.shape}")
     for name, value in overrides.items():
-        omega[NAMES.index(parameter(name).name)] = float(value)
+        p = parameter(name)
+        omega[NAMES.index(p.name)] = _number(p, value)
     return omega
+
+
+def _allowed(p) -> str:
+    lo = "[" if p.hard_low_inclusive else "("
+    return f"{lo}{p.hard_low:g}, {p.hard_high:g}] {p.unit}"
+
+
+def _number(p, value) -> float:
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{p.name} = {value!r} is not a number; the allowed range is {_allowed(p)} "
+                         f"({p.description})") from None
 
 
 def as_dict(omega: np.ndarray) -> dict[str, float]:
@@ -167,13 +187,12 @@ def validate(omega: Mapping[str, float] | np.ndarray) -> np.ndarray:
     omega = as_array(omega)
     for p, value in zip(PARAMETERS, omega, strict=True):
         if not np.isfinite(value):
-            raise ValueError(f"{p.name} = {value} is not a finite number")
+            raise ValueError(f"{p.name} = {value} is not a finite number; the allowed range is {_allowed(p)} "
+                             f"({p.description})")
         below = value < p.hard_low if p.hard_low_inclusive else value <= p.hard_low
         if below or value > p.hard_high:
-            lo = "[" if p.hard_low_inclusive else "("
             raise ValueError(
-                f"{p.name} = {value:g} {p.unit} is outside the allowed range {lo}{p.hard_low:g}, {p.hard_high:g}] "
-                f"{p.unit} ({p.description})"
+                f"{p.name} = {value:g} {p.unit} is outside the allowed range {_allowed(p)} ({p.description})"
             )
     d_min, d_max = omega[NAMES.index("d_min")], omega[NAMES.index("d_max")]
     if d_min >= d_max:
@@ -183,7 +202,13 @@ def validate(omega: Mapping[str, float] | np.ndarray) -> np.ndarray:
 
 def validate_speed(speed: float) -> float:
     """Check the context: the person's hand speed in m/s must lie in [0.1, 1.0] (the paper's range)."""
-    speed = float(speed)
+    try:
+        if isinstance(speed, str | bytes | bool):
+            raise TypeError
+        speed = float(speed)
+    except (TypeError, ValueError):
+        raise ValueError(f"speed = {speed!r} is not a number; the allowed range is [{SPEED_MIN}, {SPEED_MAX}] "
+                         "m/s") from None
     if not np.isfinite(speed) or not SPEED_MIN <= speed <= SPEED_MAX:
         raise ValueError(f"speed = {speed} m/s is outside the allowed range [{SPEED_MIN}, {SPEED_MAX}] m/s")
     return speed
@@ -223,9 +248,9 @@ def parse_assignment(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep:
         raise ValueError(f"--param expects NAME=VALUE, got {text!r}")
-    name = parameter(name.strip()).name
+    p = parameter(name.strip())
     try:
         number = float(value)
     except ValueError:
-        raise ValueError(f"--param {name}: {value!r} is not a number") from None
-    return name, number
+        raise ValueError(f"--param {p.name}: {value!r} is not a number; the allowed range is {_allowed(p)}") from None
+    return p.name, number

@@ -39,8 +39,13 @@ def test_param_override_reaches_the_simulation():
     "args, words",
     [
         (["--speed", "1.5"], ["speed = 1.5", "[0.1, 1.0]"]),
-        (["--speed", "fast"], ["fast"]),
+        (["--speed", "fast"], ["'fast' is not a number", "[0.1, 1.0] m/s"]),
         (["--param", "stiffness_x=-10"], ["stiffness_x = -10", "(0, 5000]"]),
+        (["--param", "stiffness_x=nan"], ["stiffness_x = nan is not a finite number", "(0, 5000] N/m"]),
+        (["--param", "stiffness_x=soft"], ["'soft' is not a number", "(0, 5000] N/m"]),
+        (["--gif", "replay.txt"], ["'replay.txt' is not a .gif file name"]),
+        (["--gif", ""], ["'' is not a .gif file name"]),
+        (["--gif", "no/such/folder/x.gif"], ["the folder 'no/such/folder' of 'no/such/folder/x.gif' does not exist"]),
         (["--param", "d_min=500", "--param", "d_max=400"], ["d_min = 500", "d_max = 400"]),
         (["--param", "stiffnes_y=400"], ["unknown parameter 'stiffnes_y'", "stiffness_y"]),
         (["--param", "stiffness_y"], ["NAME=VALUE"]),
@@ -120,8 +125,29 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
                    "--eval-episodes", "0", "--no-progress", "--out", str(out))
     assert anew.returncode == 0, anew.stderr
     assert f"note: {out}/ keeps finished trials of an earlier run for seed(s) 0; this run replaces" in anew.stderr
+    assert (f"note: {out}/summary.json and the figures are those of an earlier run of seed(s) 0, 1; this run of "
+            "seed(s) 0 replaces them") in anew.stderr
     assert (out / "trial_seed1.json").read_bytes() == kept_trial_1
     assert json.loads((out / "trial_seed0.json").read_text())["made_with"]["settings"]["n_updates"] == 1
+
+
+def test_a_gif_name_that_is_a_folder_is_refused_before_the_episode_runs(tmp_path):
+    folder = tmp_path / "replay.gif"
+    folder.mkdir()
+    result = run_cli("episode", "--gif", str(folder))
+    assert result.returncode == 2 and "Traceback" not in result.stderr and "is a folder" in result.stderr
+
+
+def test_learn_refuses_an_output_folder_it_cannot_use(tmp_path):
+    (tmp_path / "afile").write_text("kept")
+    for out, words in ((tmp_path / "afile", "afile is a file, not a folder"),
+                       (tmp_path / "afile" / "run", "afile is a file, not a folder")):
+        result = run_cli("learn", "--trials", "1", "--out", str(out))
+        assert result.returncode == 2 and "Traceback" not in result.stderr and words in result.stderr
+    assert (tmp_path / "afile").read_text() == "kept"
+    (tmp_path / "run" / "summary.json").mkdir(parents=True)
+    result = run_cli("learn", "--trials", "1", "--out", str(tmp_path / "run"))
+    assert result.returncode == 2 and "summary.json is a folder" in result.stderr
 
 
 def test_learn_refuses_bad_numbers():

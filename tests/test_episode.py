@@ -1,6 +1,7 @@
 """One simulated handover: every field of the record, the validation of inputs, and reported blow-ups."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -86,6 +87,11 @@ def test_a_successful_episode_ends_with_the_person_holding_the_bottle_away_from_
         ({"contact_stop": -1.0}, "contact_stop = -1"),
         ({"seed": -1}, "seed = -1 must be an integer >= 0"),
         ({"seed": 0.5}, "seed = 0.5 must be an integer >= 0"),
+        ({"record_every": math.nan}, "record_every = nan must be an integer >= 1"),
+        ({"patience": "3"}, "patience = '3' s must be a finite number > 0"),
+        ({"time_step": "x"}, "time_step = 'x' s must be a finite number > 0"),
+        ({"speed": None}, "speed = None is not a number"),
+        ({"person": "average"}, "person = 'average' must be a sim.human.Person"),
     ],
 )
 def test_bad_inputs_raise_value_error_naming_the_value(kwargs, value):

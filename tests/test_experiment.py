@@ -6,6 +6,7 @@ here a closed-form stand-in with the same outputs keeps the learning runs short.
 
 import json
 import math
+import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
@@ -289,6 +290,20 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     (tmp_path / "trial_seed9.json").write_text(json.dumps(broken))
     with pytest.raises(ValueError, match="trial_seed9.json: its trial is incomplete"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
+    # Content that the summary could not read is refused too, naming what is wrong with it.
+    for spoil, words in ((lambda r: r.update(updates=[]), "it holds 0 of the 3 updates"),
+                         (lambda r: r.update(seed=2), "it holds the trial of seed 2"),
+                         (lambda r: r.update(policy={}), "a policy needs the keys a, A, Sigma"),
+                         (lambda r: r["updates"][1].update(expected_reward="abc"),
+                          "update 2's expected_reward = 'abc' is not a finite number"),
+                         (lambda r: r.update(episodes=r["episodes"][:-1]), "it holds 23 of the 24 episodes"),
+                         (lambda r: r.update(evaluation=None), "its learned policy's evaluation is missing")):
+        spoilt = json.loads(json.dumps(broken))
+        spoilt["result"]["updates"][0]["kl"] = 0.75
+        spoil(spoilt["result"])
+        (tmp_path / "trial_seed9.json").write_text(json.dumps(spoilt))
+        with pytest.raises(ValueError, match=f"trial_seed9.json: its trial is incomplete \\({re.escape(words)}"):
+            run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
     (tmp_path / "trial_seed9.json").write_text(json.dumps({"made_with": [], "result": {}}))
     with pytest.raises(ValueError, match="trial_seed9.json: it is not a result this package kept"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 import json
+import math
+import re
 
 import numpy as np
 import pytest
@@ -176,6 +178,12 @@ def test_a_log_from_other_settings_is_refused(tmp_path):
         make(tmp_path, seed=5)
     with pytest.raises(ValueError, match="seed"):
         make(tmp_path, name="other.jsonl", seed=-1)
+    # A bad picture setting is refused before the log exists, so the same call with it mended starts afresh.
+    for kwargs, words in (({"frame_size": (0, 0)}, "frame_size = (0, 0) must be (width, height)"),
+                          ({"fps": -5}, "fps = -5 must be"), ({"fps": math.nan}, "fps = nan must be")):
+        with pytest.raises(ValueError, match=re.escape(words)):
+            make(tmp_path, name="fresh.jsonl", **kwargs)
+        assert not (tmp_path / "fresh.jsonl").exists()
 
 
 def test_the_panel_drives_the_session_and_the_curve_grows(tmp_path):

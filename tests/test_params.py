@@ -27,7 +27,9 @@ def test_si_conversion_only_at_the_edge():
         ({"stiffness_x": -5.0}, ["stiffness_x", "-5", "(0, 5000]"]),
         ({"stiffness_rot": 0.0}, ["stiffness_rot", "0"]),
         ({"d_min": 500.0, "d_max": 400.0}, ["d_min = 500", "d_max = 400"]),
-        ({"finger_slope": float("nan")}, ["finger_slope", "nan"]),
+        ({"finger_slope": float("nan")}, ["finger_slope", "nan", "[0, 50] counts/N"]),
+        ({"stiffness_x": None}, ["stiffness_x = None is not a number", "(0, 5000] N/m"]),
+        ({"stiffness_x": "abc"}, ["stiffness_x = 'abc' is not a number", "(0, 5000] N/m"]),
     ],
 )
 def test_validation_names_the_value_and_the_range(override, words):
@@ -45,7 +47,7 @@ def test_unknown_parameter_lists_the_known_ones():
     assert P.parse_assignment("d_max = 700") == ("d_max", 700.0)
 
 
-@pytest.mark.parametrize("speed", [0.0, 0.09, 1.01, 1.5, float("nan"), -1.0])
+@pytest.mark.parametrize("speed", [0.0, 0.09, 1.01, 1.5, float("nan"), -1.0, None, "0.5", True])
 def test_speed_outside_the_context_range(speed):
     with pytest.raises(ValueError, match=r"\[0.1, 1.0\] m/s"):
         P.validate_speed(speed)

@@ -132,6 +132,14 @@ def test_bad_rater_settings_are_rejected():
             SimulatedRater(0, **kwargs)
     with pytest.raises(ValueError, match="quality_drop"):
         RaterTaste(quality_drop=0.0)
+    with pytest.raises(ValueError, match="time_width = 0 must be > 0"):
+        RaterTaste(time_width=0)
+    with pytest.raises(ValueError, match="sensitivity = 'x' must be a finite number"):
+        RaterTaste(sensitivity="x")
+    with pytest.raises(ValueError, match="sigma_rating = 'a' must be a finite number"):
+        SimulatedRater(0, sigma_rating="a")
+    with pytest.raises(ValueError, match=r"previous = \(2,\) must be \(episode_id, metrics, speed\)"):
+        SimulatedRater(0).feedback(3, metrics(), 0.5, previous=(2,))
     with pytest.raises(ValueError, match="seed = -2 must be an integer >= 0"):
         SimulatedRater(-2)
 

@@ -93,9 +93,11 @@ class RaterTaste:
 
     def __post_init__(self):
         for name, value in vars(self).items():
-            if not math.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number) or not math.isfinite(value):
                 raise ValueError(f"RaterTaste.{name} = {value!r} must be a finite number")
-            if name.endswith(("weight", "_static", "_dynamic", "width", "sensitivity")) and value < 0:
+            if name.endswith("width") and value <= 0:
+                raise ValueError(f"RaterTaste.{name} = {value!r} must be > 0: it is the width of a smooth hinge")
+            if name.endswith(("weight", "_static", "_dynamic", "sensitivity")) and value < 0:
                 raise ValueError(f"RaterTaste.{name} = {value!r} must be non-negative")
             if name.startswith("quality_") and not 1.0 <= value <= 10.0:
                 raise ValueError(f"RaterTaste.{name} = {value!r} is outside the rating scale [1, 10]")
@@ -220,9 +222,15 @@ class SimulatedRater:
             ("sigma_rating", sigma_rating),
             ("sigma_preference", sigma_preference),
             ("same_threshold", same_threshold),
+            ("absolute_low", absolute_low),
+            ("absolute_high", absolute_high),
+            ("p_absolute_mid", p_absolute_mid),
         ):
-            if not math.isfinite(value) or value < 0:
+            if (isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating)
+                    or not math.isfinite(value) or value < 0):
                 raise ValueError(f"{name} = {value!r} must be a finite number >= 0")
+        if not isinstance(taste, RaterTaste):
+            raise ValueError(f"taste = {taste!r} must be a RaterTaste")
         if sigma_preference == 0:
             raise ValueError("sigma_preference = 0 is not allowed: the probit needs a positive σ")
         if not 1.0 <= absolute_low <= absolute_high <= 10.0:
@@ -275,6 +283,9 @@ class SimulatedRater:
         episode_id: the episode just seen; metrics (SI) and speed (m/s) describe it.
         previous: (episode_id, metrics, speed) of the previous episode, or None (the first: always rated).
         """
+        if previous is not None and (not isinstance(previous, tuple | list) or len(previous) != 3):
+            raise ValueError(f"previous = {previous!r} must be (episode_id, metrics, speed) of the previous episode, "
+                             "or None")
         q = self.true_quality(metrics, speed)
         q_prev = None if previous is None else self.true_quality(previous[1], previous[2])
         # Both draws happen on every call so that the random stream does not depend on which branch is taken.

@@ -299,6 +299,10 @@ class LearningLoop:
         # μ̂(s): the contexts observed so far, resampled.
         observed = np.array(self.contexts)
         contexts = observed[self.rng.integers(len(observed), size=settings.n_artificial)]
+        # The samples are clipped to the safe bounds, as the robot would run them, and C-REPS fits the clipped
+        # ones. Near a bound that narrows Σ a little at each update even where the rewards say nothing (at the
+        # initial policy about 11% of the d_max draws are clipped, and an unweighted refit shrinks its standard
+        # deviation to 0.9 of what it was). Fitting the unclipped draws instead is the other defensible choice.
         omegas = self.policy.sample(contexts, self.rng)
         artificial = self.input_scaling(contexts, omegas)
         if settings.artificial_rewards == "sample":

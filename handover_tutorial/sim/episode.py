@@ -120,16 +120,18 @@ def run_episode(
     """
     omega = skill.validate(params if params is not None else skill.INITIAL_MEAN)
     speed = skill.validate_speed(speed)
-    if int(record_every) != record_every or record_every < 1:
+    if (isinstance(record_every, bool) or not isinstance(record_every, int | np.integer | float)
+            or not math.isfinite(record_every) or int(record_every) != record_every or record_every < 1):
         raise ValueError(
-            f"record_every = {record_every} must be an integer >= 1 (control periods per sample)"
+            f"record_every = {record_every!r} must be an integer >= 1 (control periods per sample)"
         )
-    if not (math.isfinite(patience) and patience > 0):
-        raise ValueError(f"patience = {patience} s must be finite and > 0")
-    if max_time is not None and not (math.isfinite(max_time) and max_time > 0):
-        raise ValueError(f"max_time = {max_time} s must be finite and > 0")
-    if contact_stop is not None and not (math.isfinite(contact_stop) and contact_stop > 0):
-        raise ValueError(f"contact_stop = {contact_stop} N must be finite and > 0 (or None)")
+    patience = _positive("patience", patience, "s")
+    max_time = None if max_time is None else _positive("max_time", max_time, "s")
+    contact_stop = None if contact_stop is None else _positive("contact_stop", contact_stop, "N", "(or None)")
+    time_step = _positive("time_step", time_step, "s")
+    if person is not None and not isinstance(person, Person):
+        raise ValueError(f"person = {person!r} must be a sim.human.Person (e.g. Person.average(), or one that "
+                         "Person.draw(rng) gives) or None for the person the seed draws")
     seed_value = skill.validate_seed(seed)
     si = skill.to_si(omega)
     rng = np.random.default_rng(seed_value)
@@ -151,6 +153,19 @@ def run_episode(
             None if contact_stop is None else float(contact_stop),
             bool(firm_grasp),
         )
+
+
+def _positive(name: str, value, unit: str, alternative: str = "") -> float:
+    """A finite number > 0, else ValueError naming it (``unit`` for the message)."""
+    try:
+        if isinstance(value, str | bytes | bool):
+            raise TypeError
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and number > 0):
+        raise ValueError(f"{name} = {value!r} {unit} must be a finite number > 0 {alternative}".rstrip())
+    return number
 
 
 def _simulate(

@@ -89,6 +89,8 @@ def save_gif(frames: list[np.ndarray], path, fps: float = 15.0) -> Path:
     if not 0 < fps <= 60:
         raise ValueError(f"fps = {fps} must lie in (0, 60]")
     path = Path(path)
+    if path.suffix.lower() != ".gif":
+        raise ValueError(f"path = {str(path)!r} must be a file name ending in .gif")
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(round(1000.0 / fps)), loop=0)
     return path
