@@ -25,6 +25,7 @@ import multiprocessing
 import os
 import pathlib
 import queue as queue_module
+import signal
 import sys
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, replace
@@ -767,7 +768,13 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
             return 2
     per_trial = settings.total_episodes + n_eval
     context = multiprocessing.get_context("spawn")
-    with (context.Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=context) as executor,
+    # A terminal's Ctrl-C reaches the workers too: the default action of SIGINT ends a worker at once, without
+    # the traceback of a KeyboardInterrupt (what it had finished is kept: each kept file is written whole, and a
+    # trial's log grows under a temporary name). signal.signal itself is the initializer, so that a worker sets
+    # it before it imports anything of the package.
+    with (context.Manager() as manager,
+          ProcessPoolExecutor(args.workers, mp_context=context, initializer=signal.signal,
+                              initargs=(signal.SIGINT, signal.SIG_DFL)) as executor,
           ThreadPoolExecutor(1) as background):
         queue = manager.Queue()
         # The experiment runs in the background; this thread draws the progress bar from the workers' reports.

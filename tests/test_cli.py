@@ -2,8 +2,10 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -148,6 +150,24 @@ def test_learn_refuses_an_output_folder_it_cannot_use(tmp_path):
     (tmp_path / "run" / "summary.json").mkdir(parents=True)
     result = run_cli("learn", "--trials", "1", "--out", str(tmp_path / "run"))
     assert result.returncode == 2 and "summary.json is a folder" in result.stderr
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="process groups and SIGINT are POSIX")
+def test_ctrl_c_in_learn_prints_one_line_from_every_process(tmp_path):
+    # A terminal's Ctrl-C reaches the whole process group: the command line and its workers, which are running
+    # the trials (their logs exist) and importing the simulator.
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
+                             "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "2",
+                             "--workers", "2", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not (out / "feedback_seed0.jsonl.running").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr
+    assert stderr.strip().splitlines()[-1] == "interrupted"
 
 
 def test_learn_refuses_bad_numbers():
