@@ -395,7 +395,9 @@ class FeedbackLog:
                         "was written; open the log again (FeedbackLog(path)) to read both and go on from there")
                 written = os.write(fd, data)
                 os.fsync(fd)
-                self._size = size + max(written, 0)
+                # After a short write the file ends in a torn line: the size stays unmatched, so this object
+                # writes nothing more until the log is opened again, which cuts the torn line away.
+                self._size = size + written if written == len(data) else -1
         finally:
             os.close(fd)
         if written != len(data):
