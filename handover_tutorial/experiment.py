@@ -27,7 +27,9 @@ import pathlib
 import queue as queue_module
 import signal
 import sys
+import threading
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, replace
 from functools import partial
 
@@ -732,6 +734,29 @@ def _seed_list(seeds: list[int]) -> str:
     return ", ".join(map(str, seeds))
 
 
+class _InterruptFlag:
+    """While entered (in the main thread), notes whether a Ctrl-C came, and still raises KeyboardInterrupt."""
+
+    def __init__(self):
+        self.raised = False
+        self._previous = None
+
+    def _note(self, signum, frame):
+        self.raised = True
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._note)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
 def run_experiment_cli(args: argparse.Namespace) -> int:
     """``python -m handover_tutorial learn``: run, write summary.json, logs and figures, print the table."""
     from tqdm import tqdm
@@ -768,31 +793,42 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
             return 2
     per_trial = settings.total_episodes + n_eval
     context = multiprocessing.get_context("spawn")
-    # A terminal's Ctrl-C reaches the workers too: the default action of SIGINT ends a worker at once, without
-    # the traceback of a KeyboardInterrupt (what it had finished is kept: each kept file is written whole, and a
-    # trial's log grows under a temporary name). signal.signal itself is the initializer, so that a worker sets
-    # it before it imports anything of the package.
-    with (context.Manager() as manager,
-          ProcessPoolExecutor(args.workers, mp_context=context, initializer=signal.signal,
-                              initargs=(signal.SIGINT, signal.SIG_DFL)) as executor,
-          ThreadPoolExecutor(1) as background):
-        queue = manager.Queue()
-        # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
-        job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
-                                executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
-                                evaluation_episodes=n_eval, person=args.person, resume=args.resume,
-                                initial_std=args.initial_std)
-        done: dict[int | str, int] = {}
-        with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
-                  disable=args.no_progress, file=sys.stderr) as bar:
-            while not job.done() or not queue.empty():
-                try:
-                    key, n, _ = queue.get(timeout=0.2)
-                except queue_module.Empty:
-                    continue
-                bar.update(n - done.get(key, 0))
-                done[key] = n
-        summary = job.result()
+    # A terminal's Ctrl-C reaches the workers too. SIGINT's default action ends a worker at once, without the
+    # traceback of a KeyboardInterrupt; what it had finished is kept (each kept file is written whole, and a
+    # trial's log grows under a temporary name). signal.signal itself is the pool's initializer, so that a
+    # worker sets it before it imports anything of the package; where this process ignores SIGINT (a job
+    # started in the background), the workers ignore it too.
+    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    interrupted = _InterruptFlag()
+    try:
+        with (interrupted, context.Manager() as manager,
+              ProcessPoolExecutor(args.workers, mp_context=context, initializer=signal.signal,
+                                  initargs=(signal.SIGINT, signal.SIG_IGN if ignored else signal.SIG_DFL)) as executor,
+              ThreadPoolExecutor(1) as background):
+            queue = manager.Queue()
+            # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
+            job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
+                                    executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
+                                    evaluation_episodes=n_eval, person=args.person, resume=args.resume,
+                                    initial_std=args.initial_std)
+            done: dict[int | str, int] = {}
+            with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
+                      disable=args.no_progress, file=sys.stderr) as bar:
+                while not job.done() or not queue.empty():
+                    try:
+                        key, n, _ = queue.get(timeout=0.2)
+                    except queue_module.Empty:
+                        continue
+                    bar.update(n - done.get(key, 0))
+                    done[key] = n
+            summary = job.result()
+    except BrokenProcessPool:
+        if interrupted.raised:
+            raise KeyboardInterrupt from None
+        print(f"error: a worker process ended before its trial was done (it was killed, for example for lack of "
+              f"memory); the trials finished before are kept in {out}/, and the same command with --resume goes "
+              "on from them", file=sys.stderr)
+        return 1
     part = out / "summary.json.part"  # written whole or not at all
     part.write_text(json.dumps(summary, indent=1))
     os.replace(part, out / "summary.json")

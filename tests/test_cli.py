@@ -160,7 +160,9 @@ def test_ctrl_c_in_learn_prints_one_line_from_every_process(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
                              "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "2",
                              "--workers", "2", "--no-progress", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # as from a terminal, also where the tests run as a background job (SIGINT ignored)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while not (out / "feedback_seed0.jsonl.running").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
