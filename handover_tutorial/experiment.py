@@ -297,7 +297,8 @@ def _read_kept(path: pathlib.Path, record: dict):
 def _number(value, what: str, *, optional: bool = False) -> None:
     if value is None and optional:
         return
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    number = P.as_real(value)
+    if number is None or not math.isfinite(number):
         raise ValueError(f"{what} = {value!r} is not a finite number")
 
 

@@ -18,7 +18,6 @@ ipywidgets is imported only when a panel is built, so this module imports withou
 
 from __future__ import annotations
 
-import math
 import os
 import weakref
 from collections.abc import Callable, Sequence
@@ -96,11 +95,8 @@ def _frame_size(value) -> tuple[int, int]:
 
 
 def _fps(value) -> float:
-    try:
-        fps = float(value) if not isinstance(value, str | bytes | bool) else math.nan
-    except (TypeError, ValueError):
-        fps = math.nan
-    if not (0 < fps <= 60):
+    fps = params.as_real(value)
+    if fps is None or not (0 < fps <= 60):
         raise ValueError(f"fps = {value!r} must be a number of frames per second in (0, 60]")
     return fps
 

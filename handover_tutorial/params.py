@@ -200,15 +200,26 @@ def validate(omega: Mapping[str, float] | np.ndarray) -> np.ndarray:
     return omega
 
 
+def as_real(value) -> float | None:
+    """``value`` as a float when it is a real number (an int, a float, a numpy scalar), else None.
+
+    A bool, a text or None is not one, so that the input checks of the package can name it in their message.
+    """
+    if value is None or isinstance(value, bool | str | bytes):
+        return None
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return None
+
+
 def validate_speed(speed: float) -> float:
     """Check the context: the person's hand speed in m/s must lie in [0.1, 1.0] (the paper's range)."""
-    try:
-        if isinstance(speed, str | bytes | bool):
-            raise TypeError
-        speed = float(speed)
-    except (TypeError, ValueError):
+    number = as_real(speed)
+    if number is None:
         raise ValueError(f"speed = {speed!r} is not a number; the allowed range is [{SPEED_MIN}, {SPEED_MAX}] "
-                         "m/s") from None
+                         "m/s")
+    speed = number
     if not np.isfinite(speed) or not SPEED_MIN <= speed <= SPEED_MAX:
         raise ValueError(f"speed = {speed} m/s is outside the allowed range [{SPEED_MIN}, {SPEED_MAX}] m/s")
     return speed

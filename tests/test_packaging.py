@@ -158,14 +158,21 @@ def _first_module_level_import(tree: ast.Module, names: set[str]) -> int | None:
     return None
 
 
-@pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "bench").glob("*.py")))
+#: The benchmarks that import numpy or scipy at module level (results_file.py, their JSON writer, does not).
+NUMERIC_BENCHMARKS = sorted(p.name for p in (ROOT / "bench").glob("*.py")
+                            if _first_module_level_import(ast.parse(p.read_text()), {"numpy", "scipy"}))
+
+
+def test_the_benchmarks_are_found():
+    assert {"episode.py", "failures.py", "length_scales.py"} <= set(NUMERIC_BENCHMARKS)
+
+
+@pytest.mark.parametrize("script", NUMERIC_BENCHMARKS)
 def test_every_benchmark_imports_the_package_before_numpy(script):
     # Otherwise the arithmetic is not pinned, and a benchmark that re-runs episodes (bench/failures.py) would
     # not give the trial's episodes back bit for bit on another CPU.
     tree = ast.parse((ROOT / "bench" / script).read_text())
     numerics = _first_module_level_import(tree, {"numpy", "scipy"})
-    if numerics is None:
-        return  # results_file.py: no numerics of its own
     package = _first_module_level_import(tree, {"handover_tutorial"})
     assert package is not None and package < numerics, (
         f"bench/{script} imports numpy or scipy (line {numerics}) before handover_tutorial")

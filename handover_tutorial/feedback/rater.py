@@ -93,7 +93,8 @@ class RaterTaste:
 
     def __post_init__(self):
         for name, value in vars(self).items():
-            if isinstance(value, bool) or not isinstance(value, int | float | np.number) or not math.isfinite(value):
+            number = params.as_real(value)
+            if number is None or not math.isfinite(number):
                 raise ValueError(f"RaterTaste.{name} = {value!r} must be a finite number")
             if name.endswith("width") and value <= 0:
                 raise ValueError(f"RaterTaste.{name} = {value!r} must be > 0: it is the width of a smooth hinge")
@@ -226,8 +227,8 @@ class SimulatedRater:
             ("absolute_high", absolute_high),
             ("p_absolute_mid", p_absolute_mid),
         ):
-            if (isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating)
-                    or not math.isfinite(value) or value < 0):
+            number = params.as_real(value)
+            if number is None or not math.isfinite(number) or number < 0:
                 raise ValueError(f"{name} = {value!r} must be a finite number >= 0")
         if not isinstance(taste, RaterTaste):
             raise ValueError(f"taste = {taste!r} must be a RaterTaste")

@@ -157,13 +157,8 @@ def run_episode(
 
 def _positive(name: str, value, unit: str, alternative: str = "") -> float:
     """A finite number > 0, else ValueError naming it (``unit`` for the message)."""
-    try:
-        if isinstance(value, str | bytes | bool):
-            raise TypeError
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not (math.isfinite(number) and number > 0):
+    number = skill.as_real(value)
+    if number is None or not (math.isfinite(number) and number > 0):
         raise ValueError(f"{name} = {value!r} {unit} must be a finite number > 0 {alternative}".rstrip())
     return number
 
