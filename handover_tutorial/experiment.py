@@ -41,6 +41,7 @@ from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
+from handover_tutorial.files import file_in_the_way, write_whole
 from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.params import (
@@ -251,9 +252,8 @@ def made_with(settings: LoopSettings, rater: str = "noisy", person: str = "varie
 
 def _keep(path: pathlib.Path, record: dict, content: dict) -> None:
     # Written whole or not at all: a run stopped mid-write leaves no half file behind.
-    part = path.with_name(path.name + ".part")
-    part.write_text(json.dumps({"made_with": record, "result": content}))
-    os.replace(part, path)
+    text = json.dumps({"made_with": record, "result": content})
+    write_whole(path, lambda part: part.write_text(text))
 
 
 def _differences(kept: dict, wanted: dict) -> str:
@@ -701,11 +701,9 @@ def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: 
 
 def _unusable_folder(out: pathlib.Path) -> str | None:
     """Why the command line cannot write its results to ``out`` (created if missing), or None if it can."""
-    for folder in (out, *out.parents):
-        if folder.exists():
-            if not folder.is_dir():
-                return f"cannot write to {out}: {folder} is a file, not a folder"
-            break
+    blocking = file_in_the_way(out)
+    if blocking is not None:
+        return f"cannot write to {out}: {blocking} is a file, not a folder"
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -830,9 +828,8 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
               f"memory); the trials finished before are kept in {out}/, and the same command with --resume goes "
               "on from them", file=sys.stderr)
         return 1
-    part = out / "summary.json.part"  # written whole or not at all
-    part.write_text(json.dumps(summary, indent=1))
-    os.replace(part, out / "summary.json")
+    text = json.dumps(summary, indent=1)
+    write_whole(out / "summary.json", lambda part: part.write_text(text))
     from handover_tutorial import plots
 
     plots.save_experiment_figures(summary, out, examples=example_handovers(summary))

@@ -18,6 +18,7 @@ import numpy as np
 from scipy import stats
 
 from handover_tutorial import params as P
+from handover_tutorial.files import write_whole
 from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD
 
 
@@ -241,8 +242,10 @@ def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples:
 
     def save(fig, name):
         written.append(out / name)
-        fig.savefig(written[-1], dpi=120, bbox_inches="tight")
-        plt.close(fig)
+        try:  # each figure whole or not at all, like the summary
+            write_whole(written[-1], lambda part: fig.savefig(part, format="png", dpi=120, bbox_inches="tight"))
+        finally:
+            plt.close(fig)
 
     save(learning_curve(summary), "learning_curve.png")
     initial = {"a": summary["initial_mean"], "A": [[0.0]] * P.DIM}

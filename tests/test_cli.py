@@ -2,6 +2,7 @@
 
 import json
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -170,6 +171,42 @@ def test_ctrl_c_in_learn_prints_one_line_from_every_process(tmp_path):
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "Traceback" not in stderr, stderr
     assert stderr.strip().splitlines()[-1] == "interrupted"
+
+
+def _simulating_children(pid):
+    """The child processes of ``pid`` that have loaded the simulator (Linux's /proc): the pool's workers."""
+    found = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            if parent == pid and "pybullet" in (stat.parent / "maps").read_text():
+                found.append(int(stat.parent.name))
+        except (OSError, ValueError, IndexError):  # a process that ended meanwhile, or one of another user
+            continue
+    return found
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self/maps").is_file(), reason="finds the worker through Linux's /proc")
+def test_a_killed_worker_ends_learn_with_one_line_that_keeps_the_finished_trials(tmp_path):
+    # A worker killed from outside (the kernel's out-of-memory killer, say) breaks the pool: one line that says
+    # what is kept and how to go on, no traceback, and the trial that had finished stays kept.
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
+                             "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "0",
+                             "--workers", "1", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300  # one worker: it runs the second trial once the first is kept
+    while not (out / "feedback_seed1.jsonl.running").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = _simulating_children(proc.pid)
+    assert len(workers) == 1, workers
+    os.kill(workers[0], signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "Traceback" not in stderr, stderr
+    last = stderr.strip().splitlines()[-1]
+    assert "worker process ended" in last and "--resume" in last, stderr
+    assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()
+    assert not (out / "summary.json").exists()
 
 
 def test_learn_refuses_bad_numbers():

@@ -46,6 +46,7 @@ from handover_tutorial.feedback.records import (
     record_to_dict,
     to_gp_data,
 )
+from handover_tutorial.files import file_in_the_way
 from handover_tutorial.sim.record import Metrics
 
 try:  # POSIX advisory locks; without them (Windows) the size check alone guards against a second writer
@@ -147,12 +148,9 @@ class FeedbackLog:
         if not self.path.exists():
             if not create:
                 raise FileNotFoundError(f"no feedback log at {self.path} (pass create=True to start one)")
-            for parent in (self.path.parent, *self.path.parent.parents):
-                if parent.exists():
-                    if not parent.is_dir():
-                        raise ValueError(f"cannot create the feedback log {self.path}: {parent} is a file, "
-                                         "not a folder")
-                    break
+            blocking = file_in_the_way(self.path.parent)
+            if blocking is not None:
+                raise ValueError(f"cannot create the feedback log {self.path}: {blocking} is a file, not a folder")
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.path.touch()
         self._load()
