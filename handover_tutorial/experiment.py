@@ -38,7 +38,7 @@ import numpy as np
 from handover_tutorial import __version__
 from handover_tutorial import params as P
 from handover_tutorial.arithmetic import describe as describe_arithmetic
-from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.log import FeedbackLog, describe_differences
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 from handover_tutorial.files import file_in_the_way, write_whole
@@ -256,17 +256,6 @@ def _keep(path: pathlib.Path, record: dict, content: dict) -> None:
     write_whole(path, lambda part: part.write_text(text))
 
 
-def _differences(kept: dict, wanted: dict) -> str:
-    flat = {}
-    for source, record in (("kept", kept), ("wanted", wanted)):
-        for key, value in record.items():
-            items = value.items() if isinstance(value, dict) else [(None, value)]
-            for name, v in items:
-                flat.setdefault(name or key, {})[source] = v
-    return ", ".join(f"{name} {v.get('kept')!r} there, {v.get('wanted')!r} now"
-                     for name, v in flat.items() if v.get("kept") != v.get("wanted"))
-
-
 def _with_later_defaults(kept):
     # A setting added to the package after a result was kept is missing from its record. Every new setting's
     # default does what the package did before the setting existed, so the missing value is that default.
@@ -289,8 +278,9 @@ def _read_kept(path: pathlib.Path, record: dict):
                          "run without resume") from None
     kept = _with_later_defaults(kept)
     if kept != record:
-        raise ValueError(f"cannot reuse {path}: it was made with other settings ({_differences(kept, record)}); "
-                         "choose another output folder, or run without resume to replace it")
+        raise ValueError(f"cannot reuse {path}: it was made with other settings "
+                         f"({describe_differences(kept, record)}); choose another output folder, or run without "
+                         "resume to replace it")
     return content
 
 

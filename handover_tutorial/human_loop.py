@@ -163,7 +163,10 @@ class HumanLoopSession:
         self._widget = None
         self.current = None  # the EpisodeView on show (None when finished)
         self.current_episode = None  # the simulated Episode on show
+        #: Why the session takes no more answers after a failure (see :meth:`answer`), or None.
+        self.stopped: str | None = None
         self.resumed = self._replay()
+        self._n_feedback = len(self.log.feedback)  # the answers the loop has learnt from, or will
         self.current = self._next_view()
 
     # -- where we are ----------------------------------------------------------------------------------------
@@ -201,9 +204,8 @@ class HumanLoopSession:
         """Stop taking answers (a newer session on the same log took over); its panel says so."""
         self.retired = True
         if self._panel is not None:
-            self._panel.finish(
-                "this panel is retired: a newer session on the same log took over; answer there"
-            )
+            message = "this panel is retired: a newer session on the same log took over; answer there"
+            self._panel.finish(message, reason=message)
 
     # -- resuming --------------------------------------------------------------------------------------------
     def _replay(self) -> int:
@@ -294,18 +296,41 @@ class HumanLoopSession:
 
     # -- answering -------------------------------------------------------------------------------------------
     def _after_answer(self, records: list[Record]):
-        """The panel's callback: the answer is logged; learn if the batch is complete, then show the next."""
-        self._take(records)
-        self._update_if_due()
-        self.current = self._next_view()
+        """The panel's callback: the answer is logged; learn if the batch is complete, then show the next.
+
+        If that fails half-way (an error, or a Ctrl-C in the policy update) the session stops taking answers:
+        the episode on show is answered, and an update cut short has drawn random numbers that a finished one
+        would not have. A new session on the log (running the cell again) resumes exactly where the log is.
+        """
+        try:
+            given = len(self.log.feedback) - len(records)
+            if given != self._n_feedback:
+                raise RuntimeError(
+                    f"{self.log.path} holds {given - self._n_feedback} answer(s) that this session did not "
+                    "give (written with rate() or by another program); the session would no longer learn what "
+                    "the log says"
+                )
+            self._take(records)
+            self._n_feedback = len(self.log.feedback)
+            self._update_if_due()
+            self.current = self._next_view()
+        except BaseException as exc:
+            what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+            self.stopped = (f"the session stopped after your answer about episode {answered_episode(records[-1])} "
+                            f"({what}); your answers are saved: run the cell again (a new session on "
+                            f"{self.log.path}) to resume from the log")
+            raise
         return self.current
 
     def answer(self, *, rating: int | None = None, preference: str | None = None, skip: bool = False) -> list:
         """Answer about the episode on show, as the panel's buttons do: a rating 1-10, a preference "better",
         "worse" or "same" (this episode against the previous one), or skip=True. Returns the logged records;
-        ValueError (nothing logged) for a bad answer or when the session is finished."""
+        ValueError (nothing logged) for a bad answer, when the session is finished, or when it has stopped
+        (:attr:`stopped`: an earlier answer's update failed or was interrupted; a new session resumes)."""
         if self.retired:
             raise ValueError(f"this session is retired: a newer session on {self.log.path} took over")
+        if self.stopped:
+            raise ValueError(self.stopped)
         if self._panel is not None:
             return self._panel.submit(rating=rating, preference=preference, skip=skip)
         if self.current is None:

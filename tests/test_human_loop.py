@@ -192,11 +192,17 @@ def test_the_panel_drives_the_session_and_the_curve_grows(tmp_path):
     assert PILImage.open(io.BytesIO(panel.replay.value)).n_frames == 3
     assert "1 of 7 episodes" in panel.label.value
     curve_before = session.curve.outputs[0]["data"]["image/png"]
-    by_name = {b.description: b for b in panel.buttons}
-    by_name["8"].click()
+    def click(description):  # each episode has its own buttons
+        [button] = [b for b in panel.buttons if b.description == description]
+        button.click()
+        return button
+
+    eight = click("8")
     assert "episode 1" in panel.label.value
-    by_name["better"].click()
-    by_name["about the same"].click()
+    eight.click()  # a double click's second click comes after the panel moved on: it rates nothing
+    assert len(FeedbackLog(session.log.path).feedback) == 1 and panel.view.episode_id == 1
+    click("better")
+    click("about the same")
     assert len(session.history) == 1
     lines = [json.loads(line) for line in session.log.path.read_text().splitlines()]
     kinds = [line["kind"] for line in lines if line["kind"] not in ("header", "episode")]
@@ -257,3 +263,59 @@ def test_running_the_cell_twice_retires_the_older_panel(tmp_path):
     assert newer.log.path.read_bytes() == before
     newer.answer(rating=5)
     assert FeedbackLog(newer.log.path).feedback == (Rating(0, 5),)
+    with pytest.raises(ValueError, match="retired"):  # a click already on its way to the old panel
+        older_panel.submit(rating=4)
+
+
+@pytest.mark.parametrize("failure", [KeyboardInterrupt, np.linalg.LinAlgError])
+@pytest.mark.parametrize("with_panel", [False, True])
+def test_an_update_cut_short_stops_the_session_and_a_new_one_resumes_exactly(tmp_path, monkeypatch, failure,
+                                                                           with_panel):
+    reference = make(tmp_path, "reference.jsonl")
+    for step in range(4):
+        toy_answer(reference, step)
+
+    session = make(tmp_path)
+    panel = session.panel if with_panel else None
+    for step in range(2):
+        toy_answer(session, step)
+    from handover_tutorial.learn import loop
+
+    real_update = loop.creps_update
+
+    def cut_short(*args, **kwargs):
+        raise failure("cut short")
+
+    monkeypatch.setattr(loop, "creps_update", cut_short)
+    with pytest.raises(failure):  # the batch's last answer: its update fails (Ctrl-C, or an error)
+        toy_answer(session, 2)
+    monkeypatch.setattr(loop, "creps_update", real_update)
+    saved = session.log.path.read_bytes()
+    # The episode on show is answered: a second answer about it is refused, from code and from the panel.
+    with pytest.raises(ValueError, match="run the cell again"):
+        session.answer(rating=9)
+    if with_panel:
+        assert "saved" in panel.error.value and all(b.disabled for b in panel.buttons)
+        with pytest.raises(ValueError, match="run the cell again"):
+            panel.submit(rating=9)
+    assert session.log.path.read_bytes() == saved
+    resumed = make(tmp_path)
+    assert len(resumed.history) == 1 and resumed.current.episode_id == 3
+    toy_answer(resumed, 3)
+    assert same_policy(resumed.policy, reference.policy)
+
+
+def test_answers_written_behind_the_sessions_back_stop_it(tmp_path):
+    # rate() on the session's own log adds an answer the running loop never learnt from; the session stops
+    # rather than learn something other than what a resumed session would read from the log.
+    from handover_tutorial.feedback.widgets import rate
+
+    session = make(tmp_path)
+    toy_answer(session, 0)
+    rate(session.log, 0, rating=1)
+    with pytest.raises(RuntimeError, match="did not give"):
+        session.answer(rating=5)
+    with pytest.raises(ValueError, match="run the cell again"):
+        session.answer(rating=5)
+    resumed = make(tmp_path)
+    assert resumed.current.episode_id == 2 and FeedbackLog(resumed.log.path).feedback[-1] == Rating(1, 5)

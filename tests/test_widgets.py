@@ -297,3 +297,17 @@ def test_metrics_table_shows_missing_values_as_a_dash():
     table = metrics_table_html(metrics, 0.4)
     assert table.count("–") == 3
     assert "drop" in table and "0.40" in table
+
+
+def test_a_second_writer_on_the_log_is_named_in_the_panel(tmp_path):
+    # The same log open in two notebooks: the panel's click writes nothing and says why.
+    log = FeedbackLog(tmp_path / "feedback.jsonl")
+    chain = Chain(log)
+    panel = RatingPanel(log, on_answer=chain, first=chain.view(0))
+    other = FeedbackLog(log.path)
+    other.append(Rating(0, 3))
+    before = log.path.read_bytes()
+    button(panel, "8").click()
+    assert log.path.read_bytes() == before
+    assert "not recorded" in panel.error.value and "changed on disk" in panel.error.value
+    assert panel.view.episode_id == 0

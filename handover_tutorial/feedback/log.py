@@ -121,6 +121,18 @@ def _encode(entry: dict) -> bytes:
     )
 
 
+def describe_differences(stored: Mapping, wanted: Mapping, where: str = "there") -> str:
+    """What two records of settings differ in, one level of nesting deep: "seed 0 in the log, 1 now, ..."
+    (``where`` names the stored one)."""
+    flat: dict[str, dict[str, object]] = {}
+    for source, record in (("stored", stored), ("wanted", wanted)):
+        for key, value in record.items():
+            for name, v in (value.items() if isinstance(value, dict) else [(key, value)]):
+                flat.setdefault(name, {})[source] = v
+    return ", ".join(f"{name} {v.get('stored')!r} {where}, {v.get('wanted')!r} now"
+                     for name, v in flat.items() if v.get("stored") != v.get("wanted"))
+
+
 class FeedbackLog:
     """An append-only JSON Lines log of episodes and feedback (see the module docstring for the format).
 
@@ -165,9 +177,8 @@ class FeedbackLog:
                 self._metadata = wanted
                 self._write({"kind": "header", "format": FORMAT, "version": VERSION, "metadata": wanted})
             elif wanted != self._metadata:
-                raise ValueError(
-                    f"metadata {wanted!r} differs from the metadata {self._metadata!r} stored in {self.path}"
-                )
+                raise ValueError(f"{self.path} was started with other metadata: "
+                                 f"{describe_differences(self._metadata, wanted, 'in the log')}")
 
     # -- reading ---------------------------------------------------------------------------------------------
 

@@ -242,6 +242,8 @@ class RatingPanel:
         self.on_answer = on_answer
         self.view: EpisodeView | None = None
         self.finished = False
+        #: Why the panel takes no answer now (finished, retired, or stopped by an error), or None.
+        self.closed_reason: str | None = None
 
         self.label = widgets.HTML(value="")
         self.label.add_class("handover-episode-label")
@@ -249,29 +251,17 @@ class RatingPanel:
         self.replay.add_class("handover-replay")
         self.no_replay = widgets.HTML(value="<i>no replay (rendering is switched off)</i>")
         self.metrics = widgets.HTML(value="")
-        self.rating_buttons = [
-            self._button(str(v), f"handover-rate-{v}", self._on_rating(v))
-            for v in range(RATING_MIN, RATING_MAX + 1)
-        ]
-        self.preference_buttons = {
-            key: self._button(text, f"handover-{key}", self._on_preference(key))
-            for key, text in PREFERENCES.items()
-        }
-        self.skip_button = self._button("skip", "handover-skip", self._on_skip)
         self.compare_label = widgets.HTML(value="")
         self.status = widgets.HTML(value="")
         self.status.add_class("handover-status")
         self.error = widgets.HTML(value="")
         self.error.add_class("handover-error")
 
-        self.preference_row = widgets.HBox([self.compare_label, *self.preference_buttons.values()])
-        self.answer_box = widgets.VBox(
-            [
-                widgets.HBox([widgets.HTML("<b>rate it</b> (1 worst … 10 best):"), *self.rating_buttons]),
-                self.preference_row,
-                widgets.HBox([self.skip_button]),
-            ]
-        )
+        self._rating_row = widgets.HBox()
+        self.preference_row = widgets.HBox()
+        self._skip_row = widgets.HBox()
+        self._new_buttons()
+        self.answer_box = widgets.VBox([self._rating_row, self.preference_row, self._skip_row])
         self.widget = widgets.VBox(
             [
                 self.label,
@@ -285,13 +275,33 @@ class RatingPanel:
         if first is not None:
             self.show(first)
 
-    @staticmethod
-    def _button(description: str, css_class: str, handler) -> widgets.Button:
+    def _new_buttons(self) -> None:
+        """Put a fresh set of answer buttons in the rows (and close the old set).
+
+        Each episode gets its own buttons. A click the browser sent before the panel moved on (the second
+        click of a quick double click) reaches the kernel only after the next episode is on show: it then
+        belongs to a closed button of the episode before, and rates nothing.
+        """
+        old = self.buttons if hasattr(self, "skip_button") else []
+        self.rating_buttons = [
+            self._button(str(v), f"handover-rate-{v}", rating=v) for v in range(RATING_MIN, RATING_MAX + 1)
+        ]
+        self.preference_buttons = {
+            key: self._button(text, f"handover-{key}", preference=key) for key, text in PREFERENCES.items()
+        }
+        self.skip_button = self._button("skip", "handover-skip", skip=True)
+        self._rating_row.children = [widgets.HTML("<b>rate it</b> (1 worst … 10 best):"), *self.rating_buttons]
+        self.preference_row.children = [self.compare_label, *self.preference_buttons.values()]
+        self._skip_row.children = [self.skip_button]
+        for button in old:
+            button.close()
+
+    def _button(self, description: str, css_class: str, **answer) -> widgets.Button:
         button = widgets.Button(
             description=description, layout=widgets.Layout(width="auto"), tooltip=description
         )
         button.add_class(css_class)
-        button.on_click(handler)
+        button.on_click(lambda clicked: self._click(clicked, **answer))
         return button
 
     # -- showing ---------------------------------------------------------------------------------------------
@@ -301,10 +311,13 @@ class RatingPanel:
         return [*self.rating_buttons, *self.preference_buttons.values(), self.skip_button]
 
     def show(self, view: EpisodeView) -> None:
-        """Display ``view`` and enable the buttons that apply to it (no comparison for the first episode)."""
+        """Display ``view`` with a fresh set of buttons, enabled where they apply (no comparison for the first
+        episode)."""
         gif = frames_to_gif(view.frames, view.fps) if len(view.frames) else b""
+        self._new_buttons()
         self.view = view
         self.finished = False
+        self.closed_reason = None
         title = f"<b>episode {view.episode_id}</b>"
         if view.progress:
             title += f" &nbsp;·&nbsp; {html.escape(view.progress)}"
@@ -324,10 +337,13 @@ class RatingPanel:
             button.disabled = not has_previous
         self.skip_button.disabled = False
 
-    def finish(self, message: str = "all done: thank you for your answers") -> None:
-        """No more episodes: disable every button and say so."""
+    def finish(self, message: str = "all done: thank you for your answers", *,
+               reason: str = "the session is finished") -> None:
+        """No more episodes: disable every button and say so (``message``); a later answer is refused with
+        ``reason``."""
         self.view = None
         self.finished = True
+        self.closed_reason = reason
         for button in self.buttons:
             button.disabled = True
         self.answer_box.layout.display = "none"
@@ -340,9 +356,7 @@ class RatingPanel:
         showing).
         """
         if self.view is None:
-            message = "nothing to rate: " + (
-                "the session is finished" if self.finished else "no episode is shown"
-            )
+            message = "nothing to rate: " + (self.closed_reason or "no episode is shown")
             self.error.value = _error_html(message)
             raise ValueError(message)
         view = self.view
@@ -355,7 +369,7 @@ class RatingPanel:
                 previous_id=view.previous_id,
                 skip=skip,
             )
-        except ValueError as exc:
+        except (ValueError, RuntimeError) as exc:  # RuntimeError: the log changed on disk (another writer)
             self.error.value = _error_html(f"not recorded: {exc}")
             raise
         self.error.value = ""
@@ -368,13 +382,16 @@ class RatingPanel:
         self.status.value = f"recorded: {html.escape(said)} &nbsp;–&nbsp; preparing the next episode …"
         try:
             following = self.on_answer(records)
-        except Exception as exc:
+        except BaseException as exc:  # a Ctrl-C (KeyboardInterrupt) too: the panel must not be left half-way
             self.status.value = f"recorded: {html.escape(said)}"
+            what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
             self.error.value = _error_html(
-                "your answer is saved, but the next episode could not be prepared: "
-                f"{type(exc).__name__}: {exc}. "
+                f"your answer is saved, but the next episode could not be prepared ({what}). "
                 "Run the cell again to resume from the log."
             )
+            # The episode on show is answered: no further answer may be logged about it.
+            self.view = None
+            self.closed_reason = "your last answer is saved; run the cell again to resume from the log"
             raise
         self.status.value = f"recorded: {html.escape(said)}"
         if following is None:
@@ -383,21 +400,14 @@ class RatingPanel:
             self.show(following)
         return records
 
-    def _click(self, **answer) -> None:
+    def _click(self, button: widgets.Button, **answer) -> None:
+        if button not in self.buttons:  # a button of an episode no longer on show (a double click's second)
+            return
         # A button has nobody to raise to: the error is already on show in the panel.
         try:
             self.submit(**answer)
         except Exception:  # noqa: BLE001 - shown in the panel by submit()
             pass
-
-    def _on_rating(self, value: int):
-        return lambda _button: self._click(rating=value)
-
-    def _on_preference(self, key: str):
-        return lambda _button: self._click(preference=key)
-
-    def _on_skip(self, _button) -> None:
-        self._click(skip=True)
 
 
 def _error_html(message: str) -> str:
