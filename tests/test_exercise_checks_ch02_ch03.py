@@ -24,6 +24,30 @@ def test_wrench_check_rejects_a_spring_that_pushes_away():
         ch02.check_impedance_wrench(wrong)
 
 
+def test_wrench_check_accepts_float32_and_names_a_flipped_damper():
+    def single(error, error_rate, stiffness, damping):
+        f32 = np.float32
+        return damping.astype(f32) @ np.asarray(error_rate, f32) + stiffness.astype(f32) @ np.asarray(error, f32)
+
+    ch02.check_impedance_wrench(single)
+
+    def flipped(error, error_rate, stiffness, damping):
+        return stiffness @ np.asarray(error) - damping @ np.asarray(error_rate)
+
+    with pytest.raises(AssertionError, match="damper's sign is flipped"):
+        ch02.check_impedance_wrench(flipped)
+
+
+def test_damping_check_has_a_semi_definite_stiffness():
+    def unclipped(stiffness, inertia):  # the generalised eigenvalues without clipping: NaN for a zero spring
+        c = np.linalg.cholesky(inertia)
+        w, v = np.linalg.eigh(np.linalg.solve(c, np.linalg.solve(c, stiffness).T))
+        return 2.0 * c @ (v * np.sqrt(w)) @ v.T @ c.T
+
+    with pytest.raises(AssertionError, match="clip the eigenvalues at 0"):
+        ch02.check_critical_damping(unclipped)
+
+
 def test_wrench_check_rejects_diagonal_gains():
     def wrong(error, error_rate, stiffness, damping):
         return np.diag(damping) * np.asarray(error_rate) + np.diag(stiffness) * np.asarray(error)
@@ -190,3 +214,28 @@ def test_calibrate_check_rejects_a_pivot_from_the_wrong_statement_sign():
 def test_calibrate_check_rejects_a_single_value():
     with pytest.raises(AssertionError):
         ch03.check_calibrate(lambda weight, statements: _package_calibrate(weight, statements)[0])
+
+
+@pytest.mark.parametrize("answer", [np.float64(math.inf), np.array([math.inf]), np.array(math.inf)])
+def test_release_threshold_takes_infinity_as_any_number(answer):
+    def threshold(slope, weight, f_min, pivot_load):
+        return answer if slope == 0 else grip.release_threshold(slope, weight, f_min=f_min, pivot_load=pivot_load)
+
+    ch03.check_release_threshold(threshold)
+
+
+@pytest.mark.parametrize("answer", ["inf", -math.inf, None])
+def test_release_threshold_refuses_what_is_not_plus_infinity(answer):
+    def threshold(slope, weight, f_min, pivot_load):
+        return answer if slope == 0 else grip.release_threshold(slope, weight, f_min=f_min, pivot_load=pivot_load)
+
+    with pytest.raises(AssertionError, match="m = 0 the fingers never move"):
+        ch03.check_release_threshold(threshold)
+
+
+def test_a_release_threshold_that_divides_by_zero_names_the_case():
+    def threshold(slope, weight, f_min, pivot_load):
+        return weight - (grip.F_CLOSED - f_min) / slope
+
+    with pytest.raises(AssertionError, match=r"release_threshold \(m = 0\) raised ZeroDivisionError"):
+        ch03.check_release_threshold(threshold)

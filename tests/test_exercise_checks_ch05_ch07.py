@@ -37,8 +37,17 @@ def test_ch05_rejects_pairs_of_the_same_episode():
         return [(a.episode_id, b.episode_id) if a.value > b.value else (b.episode_id, a.episode_id)
                 for a, b in combinations(ratings, 2) if abs(a.value - b.value) >= min_gap]
 
-    with pytest.raises(AssertionError, match="unexpected pairs"):
-        ch05.check_implied_preferences(careless, n_cases=8)
+    # With the default cases too: a fixed case rates one episode twice, far enough apart to imply a pair.
+    with pytest.raises(AssertionError, match="never preferred over itself"):
+        ch05.check_implied_preferences(careless)
+
+
+def test_ch05_rejects_episode_ids_that_are_not_integers():
+    def halves(ratings, min_gap):
+        return [(better + 0.5, worse) for better, worse in implied_preferences(ratings, min_gap)]
+
+    with pytest.raises(AssertionError, match=r"episode ids are integers, got 3.5"):
+        ch05.check_implied_preferences(halves)
 
 
 # --- chapter 6 ------------------------------------------------------------------------------------------------
@@ -122,6 +131,28 @@ def test_ch06_rejects_a_step_without_the_prior_mean():
         ch06.check_newton_step(forgets_mean)
 
 
+def test_ch06_counts_both_ratings_of_an_episode_rated_twice():
+    def fancy_index(K, f, preferences, ratings, sigma_p, sigma_r, mean):
+        grad, W = probit_grad_hess(f, preferences, sigma_p)
+        idx, values = ratings
+        grad[idx] += -(values - f[idx]) / sigma_r**2  # a repeated index adds one rating only
+        W[idx, idx] += 1.0 / sigma_r**2
+        return f - np.linalg.solve(W + np.linalg.inv(K), grad + np.linalg.solve(K, f - mean))
+
+    with pytest.raises(AssertionError, match=r"rated twice here.*np.add.at"):
+        ch06.check_newton_step(fancy_index)
+
+
+def test_ch06_newton_step_is_not_fooled_by_a_step_that_changes_its_inputs():
+    def in_place(K, f, preferences, ratings, sigma_p, sigma_r, mean):
+        idx, values = ratings
+        result = newton_step(K, f, preferences, (idx, values.copy()), sigma_p, sigma_r, mean)
+        values -= f[idx]  # spoils the caller's ratings, which the check must not read afterwards
+        return result
+
+    ch06.check_newton_step(in_place)
+
+
 def test_ch06_rejects_a_damped_step():
     def half_step(K, f, preferences, ratings, sigma_p, sigma_r, mean):
         return 0.5 * (f + newton_step(K, f, preferences, ratings, sigma_p, sigma_r, mean))
@@ -173,6 +204,24 @@ def test_ch07_catches_an_overflowing_dual():
     ch07.check_creps_dual(naive)  # fine for moderate η
     with pytest.raises(AssertionError, match="overflowed"):
         ch07.check_creps_dual_stable(naive)
+
+
+def test_ch07_a_weight_that_underflows_is_named_and_its_warning_does_not_reach_stderr(capsys):
+    def textbook_kl(params, rewards, features, epsilon):
+        eta, theta = params[0], params[1:]
+        z = (rewards - features @ theta) / eta
+        m = z.max()
+        lme = m + np.log(np.mean(np.exp(z - m)))
+        p = np.exp(z - m) / np.exp(z - m).sum()
+        value = eta * epsilon + theta @ features.mean(axis=0) + eta * lme
+        d_eta = epsilon - np.sum(p * np.log(len(p) * p))  # 0 · log 0 = NaN for a weight that underflowed
+        return value, np.concatenate([[d_eta], features.mean(axis=0) - p @ features])
+
+    ch07.check_creps_dual(textbook_kl)
+    with pytest.raises(AssertionError, match=r"underflowed to exactly 0"):
+        ch07.check_creps_dual_stable(textbook_kl)
+    out, err = capsys.readouterr()
+    assert err == "" and "note: creps_dual warned: RuntimeWarning: divide by zero" in out
 
 
 def test_ch07_rejects_a_gradient_without_the_baseline_term():

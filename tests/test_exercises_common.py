@@ -116,8 +116,32 @@ def test_call_student_protects_the_inputs():
     np.testing.assert_array_equal(data, np.ones(3))
 
 
+def test_call_student_protects_arrays_inside_tuples():
+    ratings = (np.array([0, 1]), np.array([7.0, 3.0]))
+
+    def vandal(pair):
+        pair[1][:] = 0
+        return pair[1].sum()
+
+    assert common.call_student(vandal, ratings) == 0
+    np.testing.assert_array_equal(ratings[1], [7.0, 3.0])
+
+
+def test_call_student_prints_warnings_on_stdout(capsys):
+    # nbgrader gives a graded cell that writes to stderr zero points, whatever its checks found.
+    def warns(x):
+        return np.log(x)
+
+    assert common.call_student(warns, np.zeros(2), what="log_of")[0] == -np.inf
+    out, err = capsys.readouterr()
+    assert err == "" and out == "note: log_of warned: RuntimeWarning: divide by zero encountered in log\n"
+
+
 def test_unpack_and_shape():
     assert common.unpack((1, 2), 2) == (1, 2)
+    assert common.unpack(np.array([1.0, 2.0]), 2) == (1.0, 2.0)
+    with pytest.raises(AssertionError, match=r"expected an array of shape \(3,\)"):
+        common.assert_shape((1.0, np.zeros(2)), (3,))
     with pytest.raises(AssertionError, match="should return 2 values, got a tuple of length 3"):
         common.unpack((1, 2, 3), 2)
     with pytest.raises(AssertionError, match="got a float"):

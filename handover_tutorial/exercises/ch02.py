@@ -16,6 +16,10 @@ from handover_tutorial.exercises.common import assert_close, assert_shape, call_
 from handover_tutorial.params import LOWER, NAMES, UPPER
 from handover_tutorial.sim import impedance
 
+#: Relative tolerance of the wrench (of each entry, and of the largest entry for small ones): loose enough for
+#: an answer computed in float32 (about 1e-7 relative), tight enough for any mistake in the formula.
+_RTOL = 1e-6
+
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A uniformly random rotation matrix (3, 3): the hand frame at some pose of the arm."""
@@ -65,14 +69,20 @@ def check_impedance_wrench(student: Callable | None = None, seed: int | None = N
             "the spring pushes away from the reference: Δx = x_ref − x already points towards the reference, "
             "so F = +P Δx (no minus sign)."
         )
-    assert_close(wrench, impedance.impedance_wrench(error, np.zeros(6), stiffness, damping), rtol=1e-9, atol=1e-9,
-                 what="1 cm error along y at rest (only the spring acts): F in N, Nm")
+    assert_close(wrench, impedance.impedance_wrench(error, np.zeros(6), stiffness, damping), rtol=_RTOL,
+                 atol=1e-9, what="1 cm error along y at rest (only the spring acts): F in N, Nm")
 
     # The damper alone: on the reference, moving away from it.
     rate = np.array([0.0, 0.0, 0.0, 0.2, 0.0, 0.0])
     wrench = call_student(student, np.zeros(6), rate, stiffness, damping, what="impedance_wrench")
-    assert_close(wrench, impedance.impedance_wrench(np.zeros(6), rate, stiffness, damping), rtol=1e-9,
-                 atol=1e-9, what="no error, Δẋ = 0.2 rad/s about x (only the damper acts): F in N, Nm")
+    expected = impedance.impedance_wrench(np.zeros(6), rate, stiffness, damping)
+    if np.allclose(wrench, -expected, rtol=_RTOL, atol=1e-9):
+        raise AssertionError(
+            "the damper's sign is flipped: Δẋ = ẋ_ref − ẋ already points against the hand's motion away from "
+            "the reference, so the damping term is +D Δẋ, like the spring's +P Δx (no minus sign)."
+        )
+    assert_close(wrench, expected, rtol=_RTOL, atol=1e-9,
+                 what="no error, Δẋ = 0.2 rad/s about x (only the damper acts): F in N, Nm")
 
     for case in range(n_cases):
         rng = check_rng(seed, 200 + case)
@@ -88,7 +98,7 @@ def check_impedance_wrench(student: Callable | None = None, seed: int | None = N
                 f"case {case + 1}: your wrench uses only the diagonals of P and D. In the world frame the gains "
                 "are full 6x6 matrices (the hand frame is turned): use matrix products, P @ Δx and D @ Δẋ."
             )
-        assert_close(wrench, expected, rtol=1e-8, atol=1e-9,
+        assert_close(wrench, expected, rtol=_RTOL, atol=_RTOL * float(np.max(np.abs(expected))),
                      what=f"case {case + 1} (full P and D in the world frame): F in N, Nm")
     passed(f"impedance_wrench matches the package on {n_cases + 2} cases")
 
@@ -150,4 +160,16 @@ def check_critical_damping(student: Callable | None = None, seed: int | None = N
         rng = check_rng(seed, 220 + case)
         stiffness = _random_stiffness(rng, rotated=bool(case % 2))
         _compare_damping(student, stiffness, _random_task_inertia(rng), f"full-inertia case {case + 1}")
-    passed(f"critical_damping matches the package on {n_cases} arms with a full task-space inertia")
+    # P is only positive semi-definite when an axis has no spring: its modes have frequency 0, and rounding can
+    # put their eigenvalues a hair below 0.
+    rng = check_rng(seed, 230)
+    stiffness = impedance.rotate_gains(np.diag([275.0, 450.0, 275.0, 0.0, 0.0, 0.0]), _random_rotation(rng))
+    try:
+        _compare_damping(student, stiffness, _random_task_inertia(rng), "no rotational stiffness (P semi-definite)")
+    except AssertionError as error:
+        if "NaN" not in str(error):
+            raise
+        raise AssertionError(f"{error}. A mode without a spring has the eigenvalue 0, which rounding can make "
+                             "slightly negative: clip the eigenvalues at 0 before the square root.") from None
+    passed(f"critical_damping matches the package on {n_cases + 1} arms with a full task-space inertia, one of them "
+           "without rotational stiffness")

@@ -56,13 +56,24 @@ def check_finger_position(student: Callable | None = None, seed: int | None = No
         loads = rng.uniform(-40.0, 40.0, size=int(rng.integers(5, 40)))
         value = call_student(student, loads, slope, f_min, what="finger_position")
         expected = grip.finger_position(loads, slope, f_min)
-        assert_close(value, expected, rtol=1e-9, atol=1e-9,
+        assert_close(value, expected, rtol=1e-6, atol=1e-9,
                      what=f"case {case + 1} (m = {slope:.3f} counts/N, f_min = {f_min:.1f} counts, array of loads)")
         scalar = float(loads[0])
         assert_close(call_student(student, scalar, slope, f_min, what="finger_position"),
-                     grip.finger_position(scalar, slope, f_min), rtol=1e-9, atol=1e-9,
+                     grip.finger_position(scalar, slope, f_min), rtol=1e-6, atol=1e-9,
                      what=f"case {case + 1}: a scalar load of {scalar:.2f} N")
     passed(f"finger_position matches the package on {n_cases + 4} cases")
+
+
+def _is_plus_infinity(value) -> bool:
+    """True for a number (a Python or numpy scalar, or a 0-d or 1-element array) that is +inf; not for text."""
+    if isinstance(value, str | bytes) or value is None:
+        return False
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return array.size == 1 and bool(np.isposinf(array.reshape(())))
 
 
 def check_release_threshold(student: Callable | None = None, seed: int | None = None, n_cases: int = 6) -> None:
@@ -77,13 +88,14 @@ def check_release_threshold(student: Callable | None = None, seed: int | None = 
     student = lookup(student, "release_threshold")
 
     def compare(slope, weight, f_min, pivot, label):
-        value = call_student(student, slope, weight, f_min, pivot, what="release_threshold")
+        value = call_student(student, slope, weight, f_min, pivot, what=f"release_threshold ({label})")
         expected = grip.release_threshold(slope, weight, f_min=f_min, pivot_load=pivot)
         if math.isinf(expected):
-            if value is None or not math.isinf(float(value)) or float(value) < 0:
-                raise AssertionError(f"{label}: with m = 0 the fingers never move; return math.inf, got {value!r}")
+            if not _is_plus_infinity(value):
+                raise AssertionError(f"{label}: with m = 0 the fingers never move, whatever the person carries; "
+                                     f"return math.inf, got {value!r}")
             return
-        assert_close(value, expected, rtol=1e-9, atol=1e-9, what=f"{label}: the person's force F_h in N")
+        assert_close(value, expected, rtol=1e-6, atol=1e-9, what=f"{label}: the person's force F_h in N")
         # The answer must really be where the package's law leaves full closure.
         if expected > 0:
             before = grip.finger_position(weight - (expected - 1e-6), slope, f_min, pivot_load=pivot)
@@ -128,8 +140,8 @@ def check_calibrate(student: Callable | None = None, seed: int | None = None, n_
         result = call_student(student, weight, statements, what="calibrate")
         f_min, pivot = unpack(result, 2, "calibrate (f_min, pivot_load)")
         f_min_ref, pivot_ref = grip.calibrate(weight, statements=statements)
-        assert_close(f_min, f_min_ref, rtol=1e-9, atol=1e-7, what=f"{label} (W = {weight:.2f} N): f_min in counts")
-        assert_close(pivot, pivot_ref, rtol=1e-9, atol=1e-7, what=f"{label} (W = {weight:.2f} N): F_pivot in N")
+        assert_close(f_min, f_min_ref, rtol=1e-6, atol=1e-7, what=f"{label} (W = {weight:.2f} N): f_min in counts")
+        assert_close(pivot, pivot_ref, rtol=1e-6, atol=1e-7, what=f"{label} (W = {weight:.2f} N): F_pivot in N")
         for slope, fraction in statements:
             opens = grip.release_threshold(slope, weight, f_min=float(f_min), pivot_load=float(pivot))
             if abs(opens - fraction * weight) > 1e-6 * weight:

@@ -6,6 +6,7 @@ on ratings drawn here, not on the notebook's.
 
 from __future__ import annotations
 
+import numbers
 from collections import Counter
 from collections.abc import Callable
 
@@ -26,7 +27,12 @@ def _as_pairs(result, what: str) -> Counter:
                 better, worse = item
             except (TypeError, ValueError) as error:
                 raise AssertionError(f"{what}: expected (better, worse) pairs, got the item {item!r}") from error
-            pairs[(int(better), int(worse))] += 1
+            ids = []
+            for episode_id in (better, worse):
+                if isinstance(episode_id, bool) or not isinstance(episode_id, numbers.Integral):
+                    raise AssertionError(f"{what}: episode ids are integers, got {episode_id!r} in {item!r}")
+                ids.append(int(episode_id))
+            pairs[tuple(ids)] += 1
     return pairs
 
 
@@ -39,6 +45,15 @@ def check_implied_preferences(student: Callable | None = None, seed: int | None 
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
     student = lookup(student, "implied_preferences")
+    # An episode rated twice, 7 points apart: its two ratings imply nothing about it against itself.
+    ratings = [Rating(3, 9), Rating(8, 5), Rating(3, 2)]
+    got = _as_pairs(call_student(student, list(ratings), 2, what="implied_preferences"), "an episode rated twice")
+    expected = Counter((p.better, p.worse) for p in implied_preferences_from_ratings(ratings, min_gap=2))
+    if got != expected:
+        hint = (" An episode is never preferred over itself: compare ratings of different episodes only."
+                if any(better == worse for better, worse in got) else "")
+        raise AssertionError(f"an episode rated twice (min_gap = 2, ratings [(3, 9), (8, 5), (3, 2)]): expected "
+                             f"the pairs {sorted(expected.elements())}, got {sorted(got.elements())}.{hint}")
     for case in range(n_cases):
         rng = check_rng(seed, 500 + case)
         n = int(rng.integers(3, 10))
@@ -55,4 +70,5 @@ def check_implied_preferences(student: Callable | None = None, seed: int | None 
                 f"case {case + 1} (min_gap = {min_gap}, ratings {[(r.episode_id, r.value) for r in ratings]}): "
                 f"missing pairs {missing}, unexpected pairs {extra}"
             )
-    passed(f"implied_preferences matches the package on {n_cases} random sets of ratings")
+    passed(f"implied_preferences matches the package on an episode rated twice and {n_cases} random sets of "
+           "ratings")

@@ -44,6 +44,7 @@ def _problem(rng: np.random.Generator, n_items: int | None = None, with_ratings:
     prefs = _preferences(rng, e, int(rng.integers(e, 3 * e)))
     if with_ratings:
         idx = rng.choice(e, size=max(2, e // 3), replace=False)
+        idx = np.append(idx, idx[0])  # one episode rated twice, as a person may: each rating counts
         ratings = (idx, np.clip(np.rint(mean + rng.normal(scale=2.0, size=idx.size)), 1, 10))
     else:
         ratings = None
@@ -114,9 +115,17 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
         K, f, prefs, ratings, sigma_p, sigma_r, mean = _problem(check_rng(seed, 650 + case))
         label = f"case {case + 1} ({len(f)} items, {len(prefs)} preferences, {len(ratings[0])} ratings)"
         f_new = call_student(student, K, f, prefs, ratings, sigma_p, sigma_r, mean, what="newton_step")
-        assert_close(assert_shape(f_new, f.shape, f"{label}: f_new"),
-                     _reference_step(K, f, prefs, ratings, sigma_p, sigma_r, mean),
-                     rtol=1e-5, atol=1e-6, what=f"{label}: the Newton step f_new")
+        try:
+            assert_close(assert_shape(f_new, f.shape, f"{label}: f_new"),
+                         _reference_step(K, f, prefs, ratings, sigma_p, sigma_r, mean),
+                         rtol=1e-5, atol=1e-6, what=f"{label}: the Newton step f_new")
+        except AssertionError as error:
+            raise AssertionError(
+                f"{error}. Item {ratings[0][0]} is rated twice here: each rating adds its own term to the gradient "
+                "and to W (`a[idx] += b` adds only one of them for a repeated index; `np.add.at(a, idx, b)` adds "
+                "both). newton_step also uses your probit_grad_hess: if that does not pass its own check yet, "
+                "mend it first."
+            ) from None
     K, _, prefs, ratings, sigma_p, sigma_r, mean = _problem(check_rng(seed, 660), n_items=8)
     f = np.full(len(K), mean)
     for _ in range(30):

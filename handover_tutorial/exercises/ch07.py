@@ -70,8 +70,10 @@ def check_creps_dual_stable(student: Callable | None = None, seed: int | None = 
                          "creps_dual (value, grad)")
     if not (np.all(np.isfinite(np.asarray(value, dtype=float))) and np.all(np.isfinite(np.asarray(grad, float)))):
         raise AssertionError(
-            "creps_dual overflowed: with η = 0.001 and rewards of size 50, exp(R/η) is out of range. Subtract "
-            "the largest exponent before exponentiating (log Σ exp(z) = z_max + log Σ exp(z − z_max))."
+            "creps_dual returned NaN or inf with η = 0.001 and rewards of size 50. Either exp(R/η) overflowed "
+            "(subtract the largest exponent before exponentiating: log Σ exp(z) = z_max + log Σ exp(z − z_max)), "
+            "or a weight p_j underflowed to exactly 0 and p_j log(Q p_j) became 0 · (−inf) = NaN (its limit "
+            "is 0: leave such terms out, or write Σ p_j log(Q p_j) as Σ p_j z_j − log mean exp(z))."
         )
     _compare_dual(student, eta, theta, rewards, features, epsilon, "small η")
     passed("creps_dual is stable for small η")

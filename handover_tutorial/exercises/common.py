@@ -10,6 +10,7 @@ each chapter's checks (``chNN.py``) read as "what is compared to what".
 from __future__ import annotations
 
 import inspect
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -82,14 +83,21 @@ def lookup(namespace_or_function: Callable | Mapping[str, Any] | None, name: str
 def call_student(function: Callable, *args: Any, what: str | None = None, **kwargs: Any) -> Any:
     """Call the student's function; turn NotImplementedError and crashes into a readable AssertionError.
 
-    Array arguments are copied first so that a function that modifies its inputs cannot spoil the reference
-    computation that follows.
+    Array arguments are copied first (also inside tuples and lists) so that a function that modifies its inputs
+    cannot spoil the reference computation that follows. Warnings the function raises (numpy's "divide by
+    zero encountered in log", say) are printed on stdout as a note: on stderr they would make nbgrader give the
+    graded cell zero points, whatever the checks found.
     """
     label = what or getattr(function, "__name__", "your function")
-    args = tuple(np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args)
-    kwargs = {k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v for k, v in kwargs.items()}
+    args = tuple(_copied(a) for a in args)
+    kwargs = {k: _copied(v) for k, v in kwargs.items()}
     try:
-        return function(*args, **kwargs)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = function(*args, **kwargs)
+        for message in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
+            print(f"note: {label} warned: {message}")
+        return result
     except NotImplementedError as error:
         inner = _innermost_function(error)
         if inner is not None and inner != getattr(function, "__name__", None):
@@ -100,6 +108,15 @@ def call_student(function: Callable, *args: Any, what: str | None = None, **kwar
         raise
     except Exception as error:  # noqa: BLE001 - any crash of student code is a failed check, with its reason
         raise AssertionError(f"{label} raised {type(error).__name__}: {error}") from error
+
+
+def _copied(value: Any) -> Any:
+    """``value`` with every numpy array in it copied (arrays inside tuples and lists too)."""
+    if isinstance(value, np.ndarray):
+        return np.array(value, copy=True)
+    if isinstance(value, tuple | list):
+        return type(value)(_copied(v) for v in value)
+    return value
 
 
 def _innermost_function(error: BaseException) -> str | None:
@@ -159,14 +176,22 @@ def assert_shape(actual: Any, shape: tuple[int, ...], what: str = "the result") 
     """Assert that ``actual`` reads as a float array of exactly ``shape``; return it as that array."""
     if actual is None:
         raise AssertionError(f"{what}: your function returned None (did you forget `return`?)")
-    a = np.asarray(actual, dtype=float)
+    try:
+        a = np.asarray(actual, dtype=float)
+    except (TypeError, ValueError) as error:
+        kind = type(actual).__name__
+        raise AssertionError(f"{what}: expected an array of shape {tuple(shape)}; could not read the {kind} "
+                             f"{actual!r:.80} as one ({error})") from error
     if a.shape != tuple(shape):
         raise AssertionError(f"{what}: expected shape {tuple(shape)}, got shape {a.shape}")
     return a
 
 
 def unpack(result: Any, n: int, what: str = "your function") -> tuple:
-    """Assert that a function returned a tuple (or list) of exactly ``n`` values and return it as a tuple."""
+    """Assert that a function returned a tuple (or list, or 1-D array) of exactly ``n`` values and return it as
+    a tuple."""
+    if isinstance(result, np.ndarray) and result.ndim == 1:
+        result = tuple(result)
     if not isinstance(result, tuple | list) or len(result) != n:
         got = f"a {type(result).__name__}"
         if isinstance(result, tuple | list):
