@@ -15,13 +15,14 @@ FMA runs alike (Intel since 2013, AMD since 2015): OpenBLAS's Haswell kernel (``
 numpy 2.4 on, numpy without its AVX-512 loops (``NPY_DISABLE_CPU_FEATURES``). The matrix work of this package
 is small, so the cost in speed is small too. Nothing is changed:
 
-- when numpy was imported first (too late: the libraries have chosen already);
+- when numpy was imported first (too late: the libraries have chosen already; a RuntimeWarning says so);
 - when you set either variable yourself (yours wins);
 - on CPUs without AVX2 and FMA, or that are not x86-64 (their arithmetic differs anyway);
 - when ``HANDOVER_TUTORIAL_NATIVE_ARITHMETIC=1`` asks for each CPU's own fastest code.
 
-:func:`describe` says what is in force; the experiment's summary and every benchmark record it. The same versions
-of numpy, scipy and pybullet matter as much as the CPU: ``make`` installs the ones in ``constraints.txt``.
+:func:`describe` says what is in force; the experiment's summary, every benchmark and ``episode --json`` record
+it. The same versions of numpy, scipy and pybullet matter as much as the CPU: ``make`` installs the ones in
+``constraints.txt``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from __future__ import annotations
 import os
 import platform
 import sys
+import warnings
 
 #: OpenBLAS's kernel for every x86-64 CPU with AVX2 and FMA.
 OPENBLAS_KERNEL = "Haswell"
@@ -37,6 +39,10 @@ OPENBLAS_KERNEL = "Haswell"
 #: the CPU lacks are ignored.
 NUMPY_DISABLED = "X86_V4 AVX512_ICL AVX512_SPR"
 NUMPY_NAMES_SINCE = (2, 4)
+#: Said once when numpy came first on a CPU where the pinning would have applied.
+LATE_WARNING = ("numpy was imported before handover_tutorial, so the arithmetic is not pinned: the same seed can "
+                "give other handovers and trials on another CPU type. Import handover_tutorial first (see "
+                "handover_tutorial/arithmetic.py); HANDOVER_TUTORIAL_NATIVE_ARITHMETIC=1 silences this.")
 #: The spellings of "yes" that the package's switches in the environment accept (any case, spaces ignored).
 YES = frozenset({"1", "true", "yes", "on"})
 
@@ -64,12 +70,14 @@ def _pin() -> str:
     """Ask for the common code paths if it is not too late; returns why it did or did not."""
     if env_flag(OPT_OUT):
         return f"not pinned: {OPT_OUT} is set"
-    if "numpy" in sys.modules:
-        return "not pinned: numpy was imported before handover_tutorial"
     if platform.machine().lower() not in {"x86_64", "amd64"}:
         return f"not pinned: a {platform.machine()} CPU"
     if not {"avx2", "fma"} <= _cpu_flags():
         return "not pinned: the CPU lacks AVX2 or FMA (or does not list its flags)"
+    if "numpy" in sys.modules:
+        if "OPENBLAS_CORETYPE" not in os.environ:  # the one choice that matters on every numpy: say it was missed
+            warnings.warn(LATE_WARNING, RuntimeWarning, stacklevel=3)
+        return "not pinned: numpy was imported before handover_tutorial"
     os.environ.setdefault("OPENBLAS_CORETYPE", OPENBLAS_KERNEL)
     if _numpy_version() >= NUMPY_NAMES_SINCE:
         os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", NUMPY_DISABLED)

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 from handover_tutorial import __version__
 from handover_tutorial import params as P
+from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS
@@ -96,8 +97,15 @@ def _param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a mistake on the command line shown as one line (argparse's own prints its usage first)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m handover_tutorial",
         description="Learning dynamic robot-to-human object handover from human feedback, in PyBullet.",
     )
@@ -194,7 +202,8 @@ def _episode(args: argparse.Namespace) -> int:
         except OSError as error:
             raise UserError(f"cannot write {args.gif}: {error.strerror or error}") from None
     if args.json:
-        print(json.dumps({"speed": args.speed, "seed": args.seed, "params": P.as_dict(omega), **metrics}))
+        print(json.dumps({"speed": args.speed, "seed": args.seed, "params": P.as_dict(omega), **metrics,
+                          "arithmetic": describe_arithmetic()}))
     else:
         print(f"speed {args.speed} m/s, seed {args.seed}")
         for p, value in zip(P.PARAMETERS, omega, strict=True):

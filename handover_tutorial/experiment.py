@@ -794,23 +794,30 @@ def run_experiment_cli(args: argparse.Namespace) -> int:
               ProcessPoolExecutor(args.workers, mp_context=context, initializer=signal.signal,
                                   initargs=(signal.SIGINT, signal.SIG_IGN if ignored else signal.SIG_DFL)) as executor,
               ThreadPoolExecutor(1) as background):
-            queue = manager.Queue()
-            # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
-            job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
-                                    executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
-                                    evaluation_episodes=n_eval, person=args.person, resume=args.resume,
-                                    initial_std=args.initial_std)
-            done: dict[int | str, int] = {}
-            with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
-                      disable=args.no_progress, file=sys.stderr) as bar:
-                while not job.done() or not queue.empty():
-                    try:
-                        key, n, _ = queue.get(timeout=0.2)
-                    except queue_module.Empty:
-                        continue
-                    bar.update(n - done.get(key, 0))
-                    done[key] = n
-            summary = job.result()
+            try:
+                queue = manager.Queue()
+                # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
+                job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
+                                        executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
+                                        evaluation_episodes=n_eval, person=args.person, resume=args.resume,
+                                        initial_std=args.initial_std)
+                done: dict[int | str, int] = {}
+                with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
+                          disable=args.no_progress, file=sys.stderr) as bar:
+                    while not job.done() or not queue.empty():
+                        try:
+                            key, n, _ = queue.get(timeout=0.2)
+                        except queue_module.Empty:
+                            continue
+                        bar.update(n - done.get(key, 0))
+                        done[key] = n
+                summary = job.result()
+            except KeyboardInterrupt:
+                # A Ctrl-C from a terminal has reached the workers too; a SIGINT sent to this process alone (by a
+                # supervisor, or `kill -INT`) has not, and leaving the pool would wait for their trials.
+                for child in multiprocessing.active_children():
+                    child.terminate()
+                raise
     except BrokenProcessPool:
         if interrupted.raised:
             raise KeyboardInterrupt from None

@@ -59,7 +59,7 @@ def test_param_override_reaches_the_simulation():
 def test_mistakes_give_one_clear_line_and_status_2(args, words):
     result = run_cli("episode", *args)
     assert result.returncode == 2
-    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr  # one line, no usage block, no traceback
     for word in words:
         assert word in result.stderr
     assert result.stdout == ""
@@ -173,6 +173,24 @@ def test_ctrl_c_in_learn_prints_one_line_from_every_process(tmp_path):
     assert stderr.strip().splitlines()[-1] == "interrupted"
 
 
+def test_sigint_to_the_command_line_alone_stops_its_workers_too(tmp_path):
+    # `kill -INT <pid>` (a supervisor, a script) reaches the command line but not its workers: the run must stop
+    # there all the same, not finish the trials it had started.
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
+                             "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "0",
+                             "--workers", "1", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 300  # one worker: it starts the second trial once the first is kept
+    while not (out / "feedback_seed1.jsonl.running").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and stderr.strip().splitlines()[-1] == "interrupted", stderr
+    assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()
+
+
 def _simulating_children(pid):
     """The child processes of ``pid`` that have loaded the simulator (Linux's /proc): the pool's workers."""
     found = []
@@ -230,4 +248,5 @@ def test_learn_refuses_bad_numbers():
 ])
 def test_learn_refuses_a_bad_epsilon_or_rater(args, message):
     result = run_cli("learn", *args)
-    assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+    assert result.returncode == 2 and message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr

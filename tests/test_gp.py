@@ -407,3 +407,10 @@ def test_a_covariance_that_no_small_jitter_repairs_is_refused_by_name():
     np.testing.assert_allclose(factor @ factor.T, np.ones((3, 3)), atol=1e-6)
     with pytest.raises(np.linalg.LinAlgError, match="not positive semi-definite even with a jitter of 10"):
         _jittered_cholesky(-100.0 * np.eye(2), 1.0)
+
+
+@pytest.mark.parametrize("seed", [None, -1, 1.5, True])
+def test_fit_takes_a_seed_for_its_restarts(seed):
+    # None would draw the restarts from the operating system's entropy: another fit on every run.
+    with pytest.raises(ValueError, match=r"seed = .* must be an integer >= 0"):
+        LatentRewardGP().fit(np.zeros((3, 2)), None, (np.array([0]), np.array([5.0])), seed=seed)

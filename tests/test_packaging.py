@@ -123,14 +123,14 @@ def _arithmetic_in_a_fresh_process(code: str, **env) -> dict:
                              "from handover_tutorial.arithmetic import describe\nprint(json.dumps(describe()))"],
                             capture_output=True, text=True, env=environment)
     assert result.returncode == 0, result.stderr
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    return {**json.loads(result.stdout.strip().splitlines()[-1]), "stderr": result.stderr}
 
 
 def test_importing_the_package_first_pins_the_blas_kernel_on_x86_64_with_avx2():
     first = _arithmetic_in_a_fresh_process("import handover_tutorial")
     if first["status"] != "pinned" and "CPU" in first["status"]:
         pytest.skip(first["status"])  # another kind of CPU: nothing to pin
-    assert first["status"] == "pinned"
+    assert first["status"] == "pinned" and first["stderr"] == ""
     assert first["openblas_kernel"] == arithmetic.OPENBLAS_KERNEL
     names_known = arithmetic._numpy_version() >= arithmetic.NUMPY_NAMES_SINCE
     assert first["numpy_disabled_features"] == (arithmetic.NUMPY_DISABLED if names_known else "")
@@ -138,6 +138,9 @@ def test_importing_the_package_first_pins_the_blas_kernel_on_x86_64_with_avx2():
     late = _arithmetic_in_a_fresh_process("import numpy, handover_tutorial")
     assert late["status"] == "not pinned: numpy was imported before handover_tutorial"
     assert late["numpy_disabled_features"] == ""
+    assert "RuntimeWarning: numpy was imported before handover_tutorial" in late["stderr"]  # said, not silent
+    quiet = _arithmetic_in_a_fresh_process("import numpy, handover_tutorial", HANDOVER_TUTORIAL_NATIVE_ARITHMETIC="1")
+    assert quiet["stderr"] == ""
     mine = _arithmetic_in_a_fresh_process("import handover_tutorial", OPENBLAS_CORETYPE="Sandybridge")
     assert mine["openblas_kernel"] == "Sandybridge"
     native = _arithmetic_in_a_fresh_process("import handover_tutorial", HANDOVER_TUTORIAL_NATIVE_ARITHMETIC="1")

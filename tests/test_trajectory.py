@@ -94,6 +94,13 @@ def test_tracker_rejects_bad_settings():
         HandTracker(rate_hz=0.0)
     with pytest.raises(ValueError, match="noise_std"):
         HandTracker(noise_std=-0.001)
+    for bad in (None, -1, 1.5, True):  # None would be the operating system's entropy: a tracker takes a seed
+        with pytest.raises(ValueError, match=r"rng = .* must be an integer >= 0"):
+            HandTracker(rng=bad)
+
+
+def test_tracker_without_a_seed_is_seed_zero():
+    np.testing.assert_array_equal(HandTracker().observe(0.0, np.zeros(3)), HandTracker(rng=0).observe(0.0, np.zeros(3)))
 
 
 # --- modes --------------------------------------------------------------------------------------------------

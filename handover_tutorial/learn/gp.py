@@ -21,6 +21,8 @@ from numpy.linalg import LinAlgError
 from scipy.linalg import cholesky
 from scipy.optimize import minimize
 
+from handover_tutorial.params import validate_seed
+
 from .kernels import se_ard, se_ard_grad
 from .laplace import LaplaceResult, check_feedback, laplace_log_evidence, laplace_map, laplace_predict
 
@@ -114,6 +116,7 @@ class LatentRewardGP:
         n_restarts: starts of the optimiser (the current hyperparameters, then log-uniform draws in the bounds
         from a numpy Generator seeded with ``seed``); bounds: overrides of :data:`DEFAULT_BOUNDS` by name.
         """
+        seed = validate_seed(seed)
         X = np.asarray(X, dtype=float)
         self._X = None
         X = self._inputs(X, "X")

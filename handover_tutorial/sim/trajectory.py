@@ -25,6 +25,8 @@ import math
 
 import numpy as np
 
+from handover_tutorial.params import validate_seed
+
 MODES = ("hold", "track", "extrapolate")
 
 
@@ -32,11 +34,12 @@ class HandTracker:
     """A Kinect-like hand tracker: a noisy position every 1/rate_hz seconds.
 
     rate_hz: frame rate in Hz (the Kinect: 30); noise_std: standard deviation of the Gaussian noise per axis
-    in m; rng: a numpy Generator or a seed (the same seed gives the same frames); start_time: time of the
-    first frame in s. Frames fall at start_time + k/rate_hz; a call between two frame times returns None.
+    in m; rng: a numpy Generator or a seed, an integer >= 0 (the same seed gives the same frames); start_time:
+    time of the first frame in s. Frames fall at start_time + k/rate_hz; a call between two frame times returns
+    None.
     """
 
-    def __init__(self, rate_hz: float = 30.0, noise_std: float = 0.005, rng=None, *, start_time: float = 0.0):
+    def __init__(self, rate_hz: float = 30.0, noise_std: float = 0.005, rng=0, *, start_time: float = 0.0):
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz = {rate_hz} Hz must be finite and > 0")
         if not (math.isfinite(noise_std) and noise_std >= 0):
@@ -45,7 +48,7 @@ class HandTracker:
         self.period = 1.0 / self.rate_hz
         self.noise_std = float(noise_std)
         self.start_time = float(start_time)
-        self.rng = np.random.default_rng(rng)
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(validate_seed(rng, "rng"))
         self._next_frame = 0  # index of the next frame due
         self.last_frame_time: float | None = None
 
