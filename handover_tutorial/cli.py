@@ -219,9 +219,9 @@ def _episode(args: argparse.Namespace) -> int:
 
 
 def _learn(args: argparse.Namespace) -> int:
-    from handover_tutorial.experiment import run_experiment_cli
+    from handover_tutorial.learn_command import main as learn
 
-    return run_experiment_cli(args)
+    return learn(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,181 @@
+"""``python -m handover_tutorial learn``: the paper's experiment from the command line (``make run``).
+
+It checks the output folder and the kept trials before anything runs, runs the trials in worker processes with a
+progress bar (:func:`handover_tutorial.experiment.run_experiment` does the work), writes ``summary.json`` and the
+figures, and prints the table beside the paper's numbers. A Ctrl-C, or a worker that dies, ends it with one line;
+what was finished stays kept in the folder for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import pathlib
+import queue as queue_module
+import signal
+import sys
+import threading
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+
+from handover_tutorial.experiment import (
+    TRIAL_FILE,
+    example_handovers,
+    finished_results,
+    format_table,
+    made_with,
+    run_experiment,
+)
+from handover_tutorial.files import file_in_the_way, write_whole
+from handover_tutorial.learn.loop import LoopSettings
+
+
+def _unusable_folder(out: pathlib.Path) -> str | None:
+    """Why the command line cannot write its results to ``out`` (created if missing), or None if it can."""
+    blocking = file_in_the_way(out)
+    if blocking is not None:
+        return f"cannot write to {out}: {blocking} is a file, not a folder"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        return f"cannot create the output folder {out}: {error.strerror or error}"
+    probe = out / f".write_check_{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        return f"cannot write to the output folder {out}: {error.strerror or error}"
+    if (out / "summary.json").is_dir():
+        return f"{out / 'summary.json'} is a folder; the run writes its summary there"
+    return None
+
+
+def _summary_seeds(path: pathlib.Path) -> list[int] | None:
+    """The trial seeds of the summary an earlier run left at ``path``, or None when there is none to read."""
+    try:
+        return [int(t["seed"]) for t in json.loads(path.read_text())["trials"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _seed_list(seeds: list[int]) -> str:
+    if len(seeds) > 3 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(map(str, seeds))
+
+
+class _InterruptFlag:
+    """While entered (in the main thread), notes whether a Ctrl-C came, and still raises KeyboardInterrupt."""
+
+    def __init__(self):
+        self.raised = False
+        self._previous = None
+
+    def _note(self, signum, frame):
+        self.raised = True
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._note)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
+def main(args: argparse.Namespace) -> int:
+    """``python -m handover_tutorial learn``: run, write summary.json, logs and figures, print the table."""
+    from tqdm import tqdm
+
+    out = pathlib.Path(args.out)
+    problem = _unusable_folder(out)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
+                            n_artificial=args.samples, epsilon=args.epsilon,
+                            implied_preferences=args.implied_preferences,
+                            artificial_rewards=args.artificial_rewards)
+    n_eval = args.eval_episodes
+    seeds = [args.seed + k for k in range(args.trials)]
+    reused = []
+    earlier = [] if args.resume else [s for s in seeds if (out / TRIAL_FILE.format(seed=s)).exists()]
+    if earlier:
+        print(f"note: {out}/ keeps finished trials of an earlier run for seed(s) {', '.join(map(str, earlier))}; "
+              "this run replaces each when its new trial is done (stop now and add --resume to reuse them)",
+              file=sys.stderr)
+    earlier_seeds = _summary_seeds(out / "summary.json")
+    if earlier_seeds is not None and earlier_seeds != seeds:
+        print(f"note: {out}/summary.json and the figures are those of an earlier run of seed(s) "
+              f"{_seed_list(earlier_seeds)}; this run of seed(s) {_seed_list(seeds)} replaces them when it is done "
+              "(the earlier run's kept trials stay; stop now and choose another --out to keep its summary too)",
+              file=sys.stderr)
+    if args.resume:
+        try:  # before anything runs: kept results made with other settings stop the run here
+            record = made_with(settings, args.rater, args.person, n_eval, args.initial_std)
+            reused = sorted(finished_results(out, seeds, record)[0])
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+    per_trial = settings.total_episodes + n_eval
+    context = multiprocessing.get_context("spawn")
+    # A terminal's Ctrl-C reaches the workers too. SIGINT's default action ends a worker at once, without the
+    # traceback of a KeyboardInterrupt; what it had finished is kept (each kept file is written whole, and a
+    # trial's log grows under a temporary name). signal.signal itself is the pool's initializer, so that a
+    # worker sets it before it imports anything of the package; where this process ignores SIGINT (a job
+    # started in the background), the workers ignore it too.
+    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    interrupted = _InterruptFlag()
+    try:
+        with (interrupted, context.Manager() as manager,
+              ProcessPoolExecutor(args.workers, mp_context=context, initializer=signal.signal,
+                                  initargs=(signal.SIGINT, signal.SIG_IGN if ignored else signal.SIG_DFL)) as executor,
+              ThreadPoolExecutor(1) as background):
+            try:
+                queue = manager.Queue()
+                # The experiment runs in the background; this thread draws the progress bar from the workers' reports.
+                job = background.submit(run_experiment, args.trials, args.updates, args.seed, settings=settings,
+                                        executor=executor, out_dir=str(out), progress_queue=queue, rater=args.rater,
+                                        evaluation_episodes=n_eval, person=args.person, resume=args.resume,
+                                        initial_std=args.initial_std)
+                done: dict[int | str, int] = {}
+                with tqdm(total=per_trial * args.trials + n_eval, unit="episode", desc="learning",
+                          disable=args.no_progress, file=sys.stderr) as bar:
+                    while not job.done() or not queue.empty():
+                        try:
+                            key, n, _ = queue.get(timeout=0.2)
+                        except queue_module.Empty:
+                            continue
+                        bar.update(n - done.get(key, 0))
+                        done[key] = n
+                summary = job.result()
+            except KeyboardInterrupt:
+                # A Ctrl-C from a terminal has reached the workers too; a SIGINT sent to this process alone (by a
+                # supervisor, or `kill -INT`) has not, and leaving the pool would wait for their trials.
+                for child in multiprocessing.active_children():
+                    child.terminate()
+                raise
+    except BrokenProcessPool:
+        if interrupted.raised:
+            raise KeyboardInterrupt from None
+        print(f"error: a worker process ended before its trial was done (it was killed, for example for lack of "
+              f"memory); the trials finished before are kept in {out}/, and the same command with --resume goes "
+              "on from them", file=sys.stderr)
+        return 1
+    text = json.dumps(summary, indent=1)
+    write_whole(out / "summary.json", lambda part: part.write_text(text))
+    from handover_tutorial import plots
+
+    plots.save_experiment_figures(summary, out, examples=example_handovers(summary))
+    print(format_table(summary))
+    if args.resume:
+        print(f"reused {len(reused)} finished trial(s) from {out}/" + (f" (seeds {', '.join(map(str, reused))})"
+                                                                       if reused else ""))
+    print(f"wrote {out / 'summary.json'}, the feedback logs and the figures to {out}/")
+    return 0
