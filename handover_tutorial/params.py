@@ -111,6 +111,8 @@ PAPER_LEARNED_MEAN = {
     "d_min": 269.0,
     "d_max": 541.0,
 }
+#: The entries of PAPER_LEARNED_MEAN that stand for the paper's words, not for a number it gives.
+PAPER_LEARNED_APPROXIMATE = frozenset({"stiffness_x", "stiffness_z"})
 #: Change of the learned mean from s = 0 to s = 1 m/s, i.e. A·1 m/s (paper, Sec. 4.2).
 PAPER_LEARNED_SLOPE = {
     "stiffness_rot": -0.31,

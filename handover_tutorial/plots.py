@@ -107,7 +107,8 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
         ax.plot(speeds, lines[:, :, k].mean(axis=0), color="C0", lw=2, label="learned (mean of trials)")
         if paper:
             ref = P.PAPER_LEARNED_MEAN[p.name] + speeds * P.PAPER_LEARNED_SLOPE[p.name]
-            ax.plot(speeds, ref, color="C3", ls=":", label="paper")
+            about = p.name in P.PAPER_LEARNED_APPROXIMATE  # "almost 100 N/m lower": no exact figure
+            ax.plot(speeds, ref, color="C3", ls=":", label="paper (about)" if about else "paper")
         ax.set_title(f"{p.name} [{p.unit}]", fontsize=9)
         ax.set_xlabel("hand speed s [m/s]", fontsize=8)
         ax.axhspan(p.low, p.high, color="0.95", zorder=-1, label="safe range (samples clipped to it)")
@@ -164,20 +165,22 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
             magnitude_seen = np.linalg.norm(force_seen, axis=1)
             start = contact_start_bin(magnitude_seen, int(np.argmax(magnitude_seen)))
             t_rate, rate = rise_rates(t_seen, magnitude_seen)
-        t0 = t_seen[start] - 0.1 if start is not None else t_log[0]
+        # Time runs from the contact (0 s), shown from 0.1 s before it; without a contact, from the record's start.
+        origin = t_seen[start] if start is not None else t_log[0]
+        t0 = origin - 0.1 if start is not None else origin
         t_end = min(t0 + window, release + 0.05) if release is not None else t0 + window
         keep = (t_log >= t0) & (t_log <= t_end)
         ax_f, ax_r = axes[0, k], axes[1, k]
         for axis, name in enumerate("xyz"):
-            ax_f.plot(t_log[keep] - t0, force_log[keep, axis], lw=1, label=f"F{name}")
-        ax_f.plot(t_log[keep] - t0, magnitude[keep], color="k", lw=1.5, label="|F|")
+            ax_f.plot(t_log[keep] - origin, force_log[keep, axis], lw=1, label=f"F{name}")
+        ax_f.plot(t_log[keep] - origin, magnitude[keep], color="k", lw=1.5, label="|F|")
         ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
         ax_f.set_ylabel("force [N]")
         if rate is not None:
             shown = (t_rate >= t0) & (t_rate <= t_end)
-            ax_r.plot(t_rate[shown] - t0, rate[shown], color="C3", lw=1)
+            ax_r.plot(t_rate[shown] - origin, rate[shown], color="C3", lw=1)
         ax_r.set_ylabel("d|F|/dt [N/s]")
-        ax_r.set_xlabel("time from contact [s]")
+        ax_r.set_xlabel("time from contact [s]" if start is not None else "time [s]")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     return fig

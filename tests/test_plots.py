@@ -32,6 +32,11 @@ def test_handover_forces_of_a_static_and_a_dynamic_handover():
     peak = max(np.max(line.get_ydata()) for line in force_axis.get_lines())
     assert abs(peak - episodes["static"].metrics.peak_force) < 0.35 * episodes["static"].metrics.peak_force
     assert "static" in force_axis.get_title() and "dynamic" in axes[1].get_title()
+    # The time axis is the time from contact: the force is still below the contact threshold before 0 s.
+    times = force_axis.get_lines()[-1].get_xdata()
+    assert times[0] == pytest.approx(-0.1, abs=0.021) and axes[2].get_xlabel() == "time from contact [s]"
+    before = force_axis.get_lines()[-1].get_ydata()[times < -0.02]
+    assert np.all(before < 5.0)  # N, the metrics' contact threshold
     # The rate panels are the metrics' own 50 Hz rates: their peaks are the episodes' peak force rates.
     for rate_axis, episode in zip(axes[2:], episodes.values(), strict=True):
         drawn = max(np.max(line.get_ydata()) for line in rate_axis.get_lines())

@@ -7,8 +7,9 @@ Settings, and why:
   holds still for seconds (tests/test_world.py: no slip within 0.5 mm in a 5 s hold), and 240-500 Hz held
   too. The control law runs once per period and its torques are held over the three substeps: every loop it
   closes (arm impedance below 5 Hz with the initial policy and below 6.4 Hz at the stiffest safe settings,
-  finger drive 9 Hz, the person's arm 3 Hz) stays far inside the stability limit of a 5 ms hold (ω·dt < 0.3;
-  a 20 ms period does blow up, see tests/test_episode.py). The Python control law costs a little less than
+  finger drive 9 Hz, the person's arm 3 Hz) keeps ω·dt below 0.3 for a 5 ms hold, a margin we keep well short
+  of where a held control law goes unstable (the finger drive comes closest, at 0.27; the stiffest arm is at
+  0.20; a 20 ms period does blow up, see tests/test_episode.py). The Python control law costs a little less than
   the three physics steps of a period, so the physics is more than half of the wall time, and an episode runs
   6 to 11 times faster than real time, depending on the machine (bench/episode.py, README "Speed").
 - 50 solver iterations (``SOLVER_ITERATIONS``): with fewer, the grasp's slip force was no cheaper to compute
