@@ -207,15 +207,12 @@ def test_ch07_catches_an_overflowing_dual():
 
 
 def test_ch07_a_weight_that_underflows_is_named_and_its_warning_does_not_reach_stderr(capsys):
-    def textbook_kl(params, rewards, features, epsilon):
-        eta, theta = params[0], params[1:]
-        z = (rewards - features @ theta) / eta
-        m = z.max()
-        lme = m + np.log(np.mean(np.exp(z - m)))
-        p = np.exp(z - m) / np.exp(z - m).sum()
-        value = eta * epsilon + theta @ features.mean(axis=0) + eta * lme
-        d_eta = epsilon - np.sum(p * np.log(len(p) * p))  # 0 · log 0 = NaN for a weight that underflowed
-        return value, np.concatenate([[d_eta], features.mean(axis=0) - p @ features])
+    def textbook_kl(params, rewards, features, epsilon):  # ∂g/∂η = ε − KL, with the KL as the chapter writes it
+        value, grad = creps_dual(params, rewards, features, epsilon)
+        z = (rewards - features @ params[1:]) / params[0]
+        p = np.exp(z - z.max()) / np.exp(z - z.max()).sum()
+        grad[0] = epsilon - np.sum(p * np.log(len(p) * p))  # 0 · log 0 = NaN for a weight that underflowed
+        return value, grad
 
     ch07.check_creps_dual(textbook_kl)
     with pytest.raises(AssertionError, match=r"underflowed to exactly 0"):
