@@ -74,7 +74,8 @@ def check_impedance_wrench(student: Callable | None = None, seed: int | None = N
 
     # The damper alone: on the reference, moving away from it.
     rate = np.array([0.0, 0.0, 0.0, 0.2, 0.0, 0.0])
-    wrench = call_student(student, np.zeros(6), rate, stiffness, damping, what="impedance_wrench")
+    wrench = assert_shape(call_student(student, np.zeros(6), rate, stiffness, damping, what="impedance_wrench"),
+                          (6,), "the wrench F (6,) [N, Nm]")
     expected = impedance.impedance_wrench(np.zeros(6), rate, stiffness, damping)
     if np.allclose(wrench, -expected, rtol=_RTOL, atol=1e-9):
         raise AssertionError(

@@ -114,18 +114,22 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
     for case in range(n_cases):
         K, f, prefs, ratings, sigma_p, sigma_r, mean = _problem(check_rng(seed, 650 + case))
         label = f"case {case + 1} ({len(f)} items, {len(prefs)} preferences, {len(ratings[0])} ratings)"
-        f_new = call_student(student, K, f, prefs, ratings, sigma_p, sigma_r, mean, what="newton_step")
+        f_new = assert_shape(call_student(student, K, f, prefs, ratings, sigma_p, sigma_r, mean, what="newton_step"),
+                             f.shape, f"{label}: f_new")
         try:
-            assert_close(assert_shape(f_new, f.shape, f"{label}: f_new"),
-                         _reference_step(K, f, prefs, ratings, sigma_p, sigma_r, mean),
+            assert_close(f_new, _reference_step(K, f, prefs, ratings, sigma_p, sigma_r, mean),
                          rtol=1e-5, atol=1e-6, what=f"{label}: the Newton step f_new")
         except AssertionError as error:
-            raise AssertionError(
-                f"{error}. Item {ratings[0][0]} is rated twice here: each rating adds its own term to the gradient "
-                "and to W (`a[idx] += b` adds only one of them for a repeated index; `np.add.at(a, idx, b)` adds "
-                "both). newton_step also uses your probit_grad_hess: if that does not pass its own check yet, "
-                "mend it first."
-            ) from None
+            # Item idx[0] is rated twice (its first and last rating): `a[idx] += b` keeps only the last of them.
+            one_rating = (ratings[0][1:], ratings[1][1:])
+            if np.allclose(f_new, _reference_step(K, f, prefs, one_rating, sigma_p, sigma_r, mean), rtol=1e-5,
+                           atol=1e-6):
+                hint = (f"item {ratings[0][0]} is rated twice here and your step counts one of its ratings: each "
+                        "rating adds its own term to the gradient and to W, and `a[idx] += b` adds only one per "
+                        "repeated index, where `np.add.at(a, idx, b)` adds them all.")
+            else:
+                hint = "newton_step uses your probit_grad_hess: if that fails its own check, mend it first."
+            raise AssertionError(f"{error}. Hint: {hint}") from None
     K, _, prefs, ratings, sigma_p, sigma_r, mean = _problem(check_rng(seed, 660), n_items=8)
     f = np.full(len(K), mean)
     for _ in range(30):
