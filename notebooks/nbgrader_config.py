@@ -24,7 +24,7 @@ c.CourseDirectory.notebook_id = "[0-9][0-9]_*"
 
 # The chapters write figures and logs next to themselves while they run; those are not part of a release.
 c.CourseDirectory.ignore = [".ipynb_checkpoints", "*.pyc", "__pycache__", "*.jsonl", "*.png", "trial_seed*.json",
-                            "trial_seed*.json.part", "initial_evaluation.json"]
+                            "*.part", "*.running", "initial_evaluation.json"]
 
 # A chapter that runs simulations can take a while per cell with the real settings.
 c.ExecutePreprocessor.timeout = 1800
