@@ -11,9 +11,11 @@ The new Gaussian policy is the weighted maximum-likelihood fit to the samples. R
 (AAAI 2013) and Deisenroth, Neumann, Peters, "A Survey on Policy Search for Robotics" (2013), Sec. 2.4.
 
 Choices made here:
-- rewards are standardised first (zero mean, unit standard deviation), so ε and ``min_eta`` mean the same
-  thing whatever the reward's scale; a constant reward carries no information and gives uniform weights
-  (the diagnostics' ``message`` says so);
+- rewards are standardised first (zero mean, unit standard deviation), so that ``min_eta`` and the optimiser's
+  start (η = 1) mean the same thing whatever the reward's scale. The weights themselves do not depend on it
+  (scaling the rewards scales the optimal η and θ alike, and θ's constant feature absorbs a shift) as long as
+  η stays above ``min_eta``. A constant reward carries no information and gives uniform weights (the
+  diagnostics' ``message`` says so);
 - the dual is minimised over (log η, θ) with L-BFGS-B and the analytic gradient, log η bounded below by
   log(min_eta); the log-sum-exp is shifted by its maximum so that a small η cannot overflow;
 - the mean a + A s is fitted by weighted least squares on [1, s] with the ridge on A only (a is not
