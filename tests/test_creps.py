@@ -11,10 +11,12 @@ from hypothesis.extra.numpy import arrays
 
 from handover_tutorial import params
 from handover_tutorial.learn.creps import (
+    _weights,
     creps_dual,
     creps_update,
     kl_to_uniform,
     linear_features,
+    solve_dual,
     standardise_rewards,
     weighted_ml,
 )
@@ -114,6 +116,21 @@ def test_rewards_are_standardised_so_their_scale_does_not_matter():
     _, base = creps_update(_unit_policy(), s, w, rewards, 0.75)
     _, scaled = creps_update(_unit_policy(), s, w, 250.0 * rewards - 7.0, 0.75)
     np.testing.assert_allclose(scaled.weights, base.weights, rtol=1e-5, atol=1e-9)
+
+
+def test_the_dual_itself_does_not_see_the_rewards_scale_or_offset():
+    # g(cη, cθ; cR + b) = c g(η, θ; R) up to the shift that θ's constant feature takes up: the same weights and
+    # KL, with η scaled by c. Standardising only gives min_eta and the optimiser's start a fixed meaning.
+    s, _, rewards = _samples("contextual")
+    features = linear_features(s[:, None])
+    r, _ = standardise_rewards(rewards)
+    eta, theta, _ = solve_dual(r, features, 0.75)
+    weights = _weights(eta, theta, r, features)
+    for c, b in ((10.0, 5.0), (0.1, -2.0)):
+        moved = c * r + b
+        eta_c, theta_c, _ = solve_dual(moved, features, 0.75)
+        np.testing.assert_allclose(_weights(eta_c, theta_c, moved, features), weights, rtol=1e-4, atol=1e-9)
+        assert eta_c == pytest.approx(c * eta, rel=1e-3)
 
 
 def test_constant_rewards_give_uniform_weights_and_say_so():
