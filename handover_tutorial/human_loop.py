@@ -166,7 +166,6 @@ class HumanLoopSession:
         #: Why the session takes no more answers after a failure (see :meth:`answer`), or None.
         self.stopped: str | None = None
         self.resumed = self._replay()
-        self._n_feedback = len(self.log.feedback)  # the answers the loop has learnt from, or will
         self.current = self._next_view()
 
     # -- where we are ----------------------------------------------------------------------------------------
@@ -303,15 +302,15 @@ class HumanLoopSession:
         would not have. A new session on the log (running the cell again) resumes exactly where the log is.
         """
         try:
-            given = len(self.log.feedback) - len(records)
-            if given != self._n_feedback:
+            # Every answer in the log but this one's records must already be the loop's.
+            unknown = len(self.log.feedback) - len(records) - len(self.loop.records)
+            if unknown:
                 raise RuntimeError(
-                    f"{self.log.path} holds {given - self._n_feedback} answer(s) that this session did not "
+                    f"{self.log.path} holds {unknown} answer(s) that this session did not "
                     "give (written with rate() or by another program); the session would no longer learn what "
                     "the log says"
                 )
             self._take(records)
-            self._n_feedback = len(self.log.feedback)
             self._update_if_due()
             self.current = self._next_view()
         except BaseException as exc:
