@@ -33,6 +33,7 @@ from handover_tutorial.feedback.records import Record
 from handover_tutorial.learn.loop import LearningLoop, LoopSettings, UpdateRecord
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.plots import live_curve_png, plot_live_curve  # noqa: F401  (the live curve of chapter 9)
+from handover_tutorial.replay import check_fps, check_frame_size
 
 #: Batches a person can rate in about ten minutes: 6 episodes before the first update, then 4 before each of
 #: the other 4 updates (22 episodes in all), with Q = 300 artificial samples per update.
@@ -86,19 +87,12 @@ def _default_runner(omega: np.ndarray, speed: float, seed: int):
 def _frame_size(value) -> tuple[int, int]:
     try:
         width, height = value
-        ok = all(not isinstance(v, bool) and int(v) == v and 16 <= v <= 4096 for v in (width, height))
     except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise ValueError(f"frame_size = {value!r} must be (width, height) in whole pixels, each in [16, 4096]")
-    return int(width), int(height)
-
-
-def _fps(value) -> float:
-    fps = params.as_real(value)
-    if fps is None or not (0 < fps <= 60):
-        raise ValueError(f"fps = {value!r} must be a number of frames per second in (0, 60]")
-    return fps
+        raise ValueError(f"frame_size = {value!r} must be (width, height) in whole pixels") from None
+    try:
+        return check_frame_size(width, height)
+    except ValueError as error:
+        raise ValueError(f"frame_size = {value!r}: {error}") from None
 
 
 class HumanLoopSession:
@@ -138,7 +132,7 @@ class HumanLoopSession:
         # Checked before the log is opened: a mistake here must not leave a new log behind.
         self.frame_size = _frame_size(frame_size) if frame_size is not None else (
             (160, 120) if TEST_MODE else (320, 240))
-        self.fps = _fps(fps) if fps is not None else (8.0 if TEST_MODE else 15.0)
+        self.fps = check_fps(fps) if fps is not None else (8.0 if TEST_MODE else 15.0)
         self.renderer = renderer
         metadata = {"session": "human_loop", "seed": self.seed, "settings": asdict(self.settings)}
         try:

@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -146,6 +147,13 @@ def test_replay_frames_show_the_recorded_motion_and_save_as_a_gif(episodes, tmp_
         assert gif.n_frames == len(frames)
     with pytest.raises(ValueError, match="width = 8"):
         render_frames(ep, width=8, height=48)
+    # A GIF that cannot be written leaves the earlier one as it was and no part file behind.
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match="frame 1"):
+        save_gif([frames[0], frames[0][:10]], path, fps=4)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["episode.gif"]
+    with pytest.raises(ValueError, match=re.escape("in (0, 60]")):
+        save_gif(frames, path, fps=90)
 
 
 @pytest.mark.parametrize("speed", [0.7, 1.0])

@@ -179,8 +179,12 @@ def test_a_log_from_other_settings_is_refused(tmp_path):
     with pytest.raises(ValueError, match="seed"):
         make(tmp_path, name="other.jsonl", seed=-1)
     # A bad picture setting is refused before the log exists, so the same call with it mended starts afresh.
-    for kwargs, words in (({"frame_size": (0, 0)}, "frame_size = (0, 0) must be (width, height)"),
-                          ({"fps": -5}, "fps = -5 must be"), ({"fps": math.nan}, "fps = nan must be")):
+    # A size the renderer would refuse at the first episode is refused here already.
+    for kwargs, words in (({"frame_size": (0, 0)}, "frame_size = (0, 0): width = 0, height = 0 pixels"),
+                          ({"frame_size": (2000, 1500)}, "each must be a whole number in [16, 1920]"),
+                          ({"frame_size": 320}, "frame_size = 320 must be (width, height)"),
+                          ({"fps": -5}, "fps = -5 must be"), ({"fps": math.nan}, "fps = nan must be"),
+                          ({"fps": 90}, "in (0, 60]")):
         with pytest.raises(ValueError, match=re.escape(words)):
             make(tmp_path, name="fresh.jsonl", **kwargs)
         assert not (tmp_path / "fresh.jsonl").exists()

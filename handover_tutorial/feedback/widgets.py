@@ -19,19 +19,17 @@ Every button carries a stable identity for browser tests: its ``description`` ("
 from __future__ import annotations
 
 import html
-import io
 import math
-import numbers
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import ipywidgets as widgets
 import numpy as np
-from PIL import Image as PILImage
 
 from handover_tutorial import params
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.records import RATING_MAX, RATING_MIN, Preference, Rating, Record, Same, Skip
+from handover_tutorial.replay import frames_to_gif
 from handover_tutorial.sim.record import Episode, Metrics
 
 #: The comparisons with the previous episode that :func:`rate` accepts, and the button text of each.
@@ -117,35 +115,6 @@ def describe(records: Sequence[Record]) -> str:
         elif isinstance(r, Skip):
             parts.append(f"skipped episode {r.episode_id}")
     return "; ".join(parts) if parts else "nothing recorded"
-
-
-def frames_to_gif(frames: Sequence[np.ndarray], fps: float = 15.0) -> bytes:
-    """An endlessly looping animated GIF of ``frames``: (H, W, 3) uint8 RGB images, all the same size; fps in
-    Hz.
-
-    Raises ValueError for no frames, a wrong shape or dtype, mixed sizes, or fps outside (0, 100].
-    """
-    if not (isinstance(fps, numbers.Real) and math.isfinite(fps) and 0 < fps <= 100):
-        raise ValueError(f"fps = {fps!r} must be a number in (0, 100] frames per second")
-    if len(frames) == 0:
-        raise ValueError("frames is empty: an animation needs at least one (H, W, 3) uint8 frame")
-    first = np.asarray(frames[0])
-    images = []
-    for i, frame in enumerate(frames):
-        frame = np.asarray(frame)
-        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-            raise ValueError(
-                f"frame {i} has shape {frame.shape} and dtype {frame.dtype}; expected (H, W, 3) uint8"
-            )
-        if frame.shape != first.shape:
-            raise ValueError(f"frame {i} has shape {frame.shape}, frame 0 has {first.shape}; all must match")
-        images.append(PILImage.fromarray(frame, "RGB"))
-    buffer = io.BytesIO()
-    # GIF delays are whole hundredths of a second; PIL rounds the millisecond value itself.
-    images[0].save(
-        buffer, format="GIF", save_all=True, append_images=images[1:], duration=1000.0 / fps, loop=0
-    )
-    return buffer.getvalue()
 
 
 def metrics_table_html(

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import write_whole
+from ..replay import check_fps, check_frame_size, frames_to_gif
 from .bullet import import_pybullet
 from .record import Episode
 from .scene import Scene
@@ -31,13 +33,12 @@ def render_frames(
 ) -> list[np.ndarray]:
     """Images (H, W, 3) uint8 of the episode at ``fps`` frames per second of simulated time.
 
-    episode: a recorded :class:`~handover_tutorial.sim.record.Episode`; width, height: pixels (16-1920);
-    fps: frames per simulated second (0 < fps <= 60). Returns at least one frame.
+    episode: a recorded :class:`~handover_tutorial.sim.record.Episode`; width, height: pixels (16-1920,
+    :mod:`handover_tutorial.replay`); fps: frames per simulated second (0 < fps <= 60). Returns at least one
+    frame.
     """
-    if not (16 <= int(width) <= 1920 and 16 <= int(height) <= 1920):
-        raise ValueError(f"width = {width}, height = {height} pixels: each must lie in [16, 1920]")
-    if not 0 < fps <= 60:
-        raise ValueError(f"fps = {fps} must lie in (0, 60]")
+    width, height = check_frame_size(width, height)
+    fps = check_fps(fps)
     time = np.asarray(episode.time)
     if time.size == 0:
         raise ValueError("the episode has no samples to replay")
@@ -81,16 +82,12 @@ def _human_orn(episode: Episode, row: int):
 
 
 def save_gif(frames: list[np.ndarray], path, fps: float = 15.0) -> Path:
-    """Write frames (each (H, W, 3) uint8) as an animated GIF at ``fps`` frames a second; returns the path."""
-    from PIL import Image
-
-    if not frames:
-        raise ValueError("no frames to save")
-    if not 0 < fps <= 60:
-        raise ValueError(f"fps = {fps} must lie in (0, 60]")
+    """Write frames (each (H, W, 3) uint8) as an animated GIF at ``fps`` frames a second (0 < fps <= 60),
+    whole or not at all; returns the path."""
+    fps = check_fps(fps)
     path = Path(path)
     if path.suffix.lower() != ".gif":
         raise ValueError(f"path = {str(path)!r} must be a file name ending in .gif")
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(round(1000.0 / fps)), loop=0)
+    gif = frames_to_gif([np.asarray(f, dtype=np.uint8) for f in frames], fps)
+    write_whole(path, lambda part: part.write_bytes(gif))
     return path
