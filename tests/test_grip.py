@@ -69,6 +69,20 @@ def test_threshold_function_agrees_with_the_scanned_command():
         assert first_opening(law) == pytest.approx(law.release_threshold, abs=0.011)
 
 
+def test_the_threshold_is_where_the_plain_law_leaves_full_closure():
+    # The cases of the chapter 3 exercise: the plain law (no pivot) and the calibrated one.
+    f_min, pivot = grip.calibrate(20.0)
+    for slope, weight, law_f_min, law_pivot in ((2.5, 20.0, 230.0, 0.0), (1.0, 15.0, 50.0, 0.0),
+                                                (5.0, 20.0, f_min, pivot), (3.63, 20.0, f_min, pivot)):
+        threshold = grip.release_threshold(slope, weight, f_min=law_f_min, pivot_load=law_pivot)
+        # The command just before and just after the person carries the threshold force.
+        before, after = grip.finger_position(weight - (threshold + np.array([-1e-6, 1e-3])), slope, law_f_min,
+                                             pivot_load=law_pivot)
+        assert after < grip.F_CLOSED
+        if threshold > 0:
+            assert before == grip.F_CLOSED
+
+
 def test_a_larger_slope_holds_longer():
     thresholds = np.array([grip.release_threshold(m, W) for m in np.linspace(0.5, 7.0, 27)])
     assert np.all(np.diff(thresholds) >= 0)

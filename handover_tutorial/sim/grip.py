@@ -166,9 +166,8 @@ class FingerLaw:
         return cls(float(slope), float(weight), f_min, pivot_load, f_closed)
 
     def command(self, load: float) -> float:
-        """Finger command in counts for the load F_l (N) the robot still carries."""
-        value = self.f_min + self.slope * (load - self.pivot_load)
-        return min(max(value, self.f_open), self.f_closed)
+        """Finger command in counts for the load F_l (N) the robot still carries (:func:`finger_position`)."""
+        return finger_position(load, self.slope, self.f_min, self.f_closed, self.f_open, pivot_load=self.pivot_load)
 
     def command_from_human_force(self, human_force: float) -> float:
         """Finger command in counts when the person carries F_h (N) of the weight (F_l = W − F_h)."""
