@@ -18,4 +18,25 @@ __version__ = "0.1.0"
 #: ``n_updates = 10 if not TEST_MODE else 2`` so that every chapter executes quickly under test.
 TEST_MODE = arithmetic.env_flag("HANDOVER_TUTORIAL_TEST")
 
-__all__ = ["TEST_MODE", "__version__"]
+
+def require_version(minimum: str) -> None:
+    """Raise RuntimeError if the installed package is older than ``minimum`` ("major.minor[.patch]").
+
+    Each chapter's first cell calls it: a chapter is written against a version of the package, and an older
+    install would not match its text. Versions compare as numbers, part by part ("0.10" is newer than "0.9").
+    """
+
+    def parts(version: str) -> tuple[int, ...]:
+        try:
+            return tuple(int(part) for part in version.split("."))
+        except (AttributeError, ValueError):
+            raise ValueError(f"version {version!r} must be numbers separated by dots, such as '0.1'") from None
+
+    if parts(__version__) < parts(minimum):
+        raise RuntimeError(
+            f"this chapter needs handover_tutorial >= {minimum}, but {__version__} is installed; run "
+            "`pip install -e .` in the repository (or `make`)"
+        )
+
+
+__all__ = ["TEST_MODE", "__version__", "require_version"]

@@ -11,11 +11,11 @@ from hypothesis.extra.numpy import arrays
 
 from handover_tutorial import params
 from handover_tutorial.learn.creps import (
-    _weights,
     creps_dual,
     creps_update,
     kl_to_uniform,
     linear_features,
+    sample_weights,
     solve_dual,
     standardise_rewards,
     weighted_ml,
@@ -125,11 +125,11 @@ def test_the_dual_itself_does_not_see_the_rewards_scale_or_offset():
     features = linear_features(s[:, None])
     r, _ = standardise_rewards(rewards)
     eta, theta, _ = solve_dual(r, features, 0.75)
-    weights = _weights(eta, theta, r, features)
+    weights = sample_weights(eta, theta, r, features)
     for c, b in ((10.0, 5.0), (0.1, -2.0)):
         moved = c * r + b
         eta_c, theta_c, _ = solve_dual(moved, features, 0.75)
-        np.testing.assert_allclose(_weights(eta_c, theta_c, moved, features), weights, rtol=1e-4, atol=1e-9)
+        np.testing.assert_allclose(sample_weights(eta_c, theta_c, moved, features), weights, rtol=1e-4, atol=1e-9)
         assert eta_c == pytest.approx(c * eta, rel=1e-3)
 
 

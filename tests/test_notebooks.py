@@ -58,7 +58,7 @@ def test_committed_without_outputs(path):
 def test_first_code_cell_checks_the_version(path):
     first = _source(_code_cells(_load(path))[0])
     assert "handover_tutorial.__version__" in first, f"{path.name}: the first code cell does not read the version"
-    assert "assert" in first, f"{path.name}: the first code cell does not check the version"
+    assert "handover_tutorial.require_version(" in first, f"{path.name}: the first code cell does not check the version"
     assert "print" in first, f"{path.name}: the first code cell does not print the version"
 
 

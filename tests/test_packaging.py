@@ -29,6 +29,17 @@ def test_version_matches_pyproject():
     assert handover_tutorial.__version__ == _pyproject()["project"]["version"]
 
 
+def test_a_chapter_refuses_an_older_install_comparing_versions_as_numbers(monkeypatch):
+    handover_tutorial.require_version("0.1")
+    handover_tutorial.require_version(handover_tutorial.__version__)
+    monkeypatch.setattr(handover_tutorial, "__version__", "0.9.2")
+    handover_tutorial.require_version("0.9")
+    with pytest.raises(RuntimeError, match=r"needs handover_tutorial >= 0\.10, but 0\.9\.2 is installed"):
+        handover_tutorial.require_version("0.10")  # as text, "0.9.2" >= "0.10" would pass
+    with pytest.raises(ValueError, match="version 'one' must be numbers"):
+        handover_tutorial.require_version("one")
+
+
 def test_environment_yml_lists_the_same_packages_as_pyproject():
     project = _pyproject()["project"]
     wanted = {_requirement_name(s): s for s in project["dependencies"]}

@@ -108,7 +108,12 @@ def creps_dual(eta: float, theta: np.ndarray, rewards: np.ndarray, features: np.
     return g, epsilon - kl, phi_bar - p @ features
 
 
-def _weights(eta: float, theta: np.ndarray, rewards: np.ndarray, features: np.ndarray) -> np.ndarray:
+def sample_weights(eta: float, theta: np.ndarray, rewards: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """The C-REPS weights p_j ∝ exp((R_j − V(s_j)) / η), V(s) = θᵀφ(s), normalised to sum to one: (Q,).
+
+    eta: η > 0; theta: (k,); rewards: (Q,); features: (Q, k) φ(s_j). The same p as inside :func:`creps_dual`
+    (its largest exponent is subtracted first, so no weight overflows).
+    """
     z = (rewards - features @ theta) / eta
     w = np.exp(z - np.max(z))
     return w / np.sum(w)
@@ -247,7 +252,7 @@ def creps_update(policy: LinearGaussianPolicy, contexts, omegas, rewards, epsilo
         message = "constant rewards carry no information: uniform weights (the update is a plain ML refit)"
     else:
         eta, theta, result = solve_dual(r, phi, float(epsilon), float(min_eta))
-        weights = _weights(eta, theta, r, phi)
+        weights = sample_weights(eta, theta, r, phi)
         dual = float(result.fun)
         success, n_iter = bool(result.success), int(result.nit)
         message = str(result.message)
