@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import pathlib
 import sys
+import tempfile
 from collections.abc import Sequence
 
 from handover_tutorial import __version__
@@ -82,11 +84,16 @@ def _gif_file(text: str) -> str:
     path = pathlib.Path(text)
     if not text.strip() or path.suffix.lower() != ".gif":
         raise argparse.ArgumentTypeError(f"{text!r} is not a .gif file name, e.g. --gif handover.gif")
-    if path.is_dir():
+    if path.is_dir() or text.endswith(("/", os.sep)):
         raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name, e.g. {path / 'handover.gif'}")
     parent = path.parent
     if not parent.is_dir():
         raise argparse.ArgumentTypeError(f"the folder {str(parent)!r} of {text!r} does not exist")
+    try:  # a folder that exists but takes no new file (read-only, /proc, ...) is found out now too
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{path.name}.", suffix=".part"):
+            pass
+    except OSError as error:
+        raise argparse.ArgumentTypeError(f"cannot write {text!r}: {error.strerror or error}") from None
     return text
 
 
@@ -121,7 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
         "its metrics.",
         epilog=f"Parameters (paper's units): {names}.",
     )
-    episode.add_argument("--speed", type=_speed, default=0.5, help="the person's hand speed in m/s (0.1-1.0)")
+    episode.add_argument("--speed", type=_speed, default=0.5,
+                         help="the person's hand speed in m/s (0.1-1.0; default 0.5)")
     episode.add_argument("--seed", type=_count, default=0,
                          help="random seed of the episode, an integer >= 0 (default 0)")
     episode.add_argument(
@@ -208,11 +216,12 @@ def _episode(args: argparse.Namespace) -> int:
         print(f"speed {args.speed} m/s, seed {args.seed}")
         for p, value in zip(P.PARAMETERS, omega, strict=True):
             print(f"  {p.name:<14} {value:>8g} {p.unit}")
-        units = {"handover_time": "s", "peak_force": "N", "peak_torque": "Nm", "peak_force_rate": "N/s",
-                 "time_to_peak_force": "s", "premature_slip": "m"}
+        from handover_tutorial.sim.record import METRIC_UNITS
+
         for key, value in metrics.items():
-            shown = "-" if value is None else (f"{value:.3f}" if isinstance(value, float) else value)
-            print(f"{key:<20} {shown} {units.get(key, '')}".rstrip())
+            digits = 4 if key == "premature_slip" else 3  # metres: a slip of a few tenths of a millimetre shows
+            shown = "-" if value is None else (f"{value:.{digits}f}" if isinstance(value, float) else value)
+            print(f"{key:<20} {shown} {METRIC_UNITS.get(key, '')}".rstrip())
         if args.gif:
             print(f"replay written to {args.gif}")
     return 0
@@ -234,9 +243,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as stop:  # a Ctrl-C, or learn's SIGTERM (learn_command.Terminated)
+        print(getattr(stop, "message", "interrupted"), file=sys.stderr)
+        return getattr(stop, "exit_status", 130)
 
 
 if __name__ == "__main__":

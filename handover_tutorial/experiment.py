@@ -267,7 +267,8 @@ def _read_kept(path: pathlib.Path, record: dict):
         if not (isinstance(kept, dict) and isinstance(content, dict)):
             raise TypeError("its record or its result is not a JSON object")
     except (OSError, ValueError, KeyError, TypeError) as error:
-        raise ValueError(f"cannot reuse {path}: it is not a result this package kept ({error}); delete it, or "
+        why = f"it has no {error.args[0]!r} entry" if isinstance(error, KeyError) else str(error)
+        raise ValueError(f"cannot reuse {path}: it is not a result this package kept ({why}); delete it, or "
                          "run without resume") from None
     kept = _with_later_defaults(kept)
     if kept != record:
@@ -307,17 +308,25 @@ def _checked_trial(trial: TrialResult, seed: int, record: dict) -> TrialResult:
     return trial
 
 
+def trials_without_log(out_dir, seeds) -> list[int]:
+    """The seeds among ``seeds`` whose trial ``out_dir`` keeps (:data:`TRIAL_FILE`) without its feedback log."""
+    out_dir = pathlib.Path(out_dir)
+    return [int(s) for s in seeds if (out_dir / TRIAL_FILE.format(seed=s)).exists()
+            and not (out_dir / FEEDBACK_FILE.format(seed=s)).exists()]
+
+
 def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResult], dict | None]:
     """What ``out_dir`` keeps from an earlier run made with ``record`` (:func:`made_with`): the finished trials
     among ``seeds``, by seed, and the initial policy's evaluation (None when not kept or not asked for). A kept
     result made with other settings, or a file that is not one, raises ValueError naming the file (and the
-    settings that differ); nothing is changed or deleted."""
+    settings that differ); nothing is changed or deleted. A trial whose feedback log is missing
+    (:func:`trials_without_log`) is not reused: it runs again, which writes its log and the same result."""
     out_dir = pathlib.Path(out_dir)
     trials = {}
     for seed in seeds:
         path = out_dir / TRIAL_FILE.format(seed=seed)
         content = _read_kept(path, record)
-        if content is None:
+        if content is None or seed in trials_without_log(out_dir, [seed]):
             continue
         try:
             trials[int(seed)] = _checked_trial(TrialResult.from_dict(content), int(seed), record)

@@ -27,6 +27,7 @@ from handover_tutorial.experiment import (
     format_table,
     made_with,
     run_experiment,
+    trials_without_log,
 )
 from handover_tutorial.files import file_in_the_way, write_whole
 from handover_tutorial.learn.loop import LoopSettings
@@ -66,26 +67,40 @@ def _seed_list(seeds: list[int]) -> str:
     return ", ".join(map(str, seeds))
 
 
+class Terminated(KeyboardInterrupt):
+    """A SIGTERM (``kill``) stopped the run: it takes the same way out as a Ctrl-C, with its own word and the
+    shells' status for it (128 + 15)."""
+
+    message = "terminated"
+    exit_status = 143
+
+
 class _InterruptFlag:
-    """While entered (in the main thread), notes whether a Ctrl-C came, and still raises KeyboardInterrupt."""
+    """While entered (in the main thread), notes whether a Ctrl-C came, and still raises KeyboardInterrupt; a
+    SIGTERM raises :class:`Terminated` the same way (left at its default, it would end this process alone and
+    leave the workers to finish their trials)."""
 
     def __init__(self):
         self.raised = False
-        self._previous = None
+        self.terminated = False
+        self._previous: dict[int, object] = {}
 
     def _note(self, signum, frame):
         self.raised = True
-        raise KeyboardInterrupt
+        self.terminated = self.terminated or signum == signal.SIGTERM
+        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
     def __enter__(self):
-        if threading.current_thread() is threading.main_thread() and \
-                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            self._previous = signal.signal(signal.SIGINT, self._note)
+        if threading.current_thread() is threading.main_thread():
+            for signum, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL)):
+                if signal.getsignal(signum) is default:
+                    self._previous[signum] = signal.signal(signum, self._note)
         return self
 
     def __exit__(self, *exc):
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        self._previous = {}
         return False
 
 
@@ -123,6 +138,14 @@ def main(args: argparse.Namespace) -> int:
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
+        without_log = trials_without_log(out, seeds)
+        if without_log:
+            print(f"note: {out}/ keeps the trial(s) of seed(s) {_seed_list(without_log)} without their feedback "
+                  "log; they run again, which writes the log and the same result (a seed gives the same trial)",
+                  file=sys.stderr)
+        if not reused:
+            print(f"note: --resume found no finished trial of seed(s) {_seed_list(seeds)} in {out}/ to reuse; "
+                  "all of them run (stop now if the folder's name is mistyped)", file=sys.stderr)
     per_trial = settings.total_episodes + n_eval
     context = multiprocessing.get_context("spawn")
     # A terminal's Ctrl-C reaches the workers too. SIGINT's default action ends a worker at once, without the
@@ -156,14 +179,15 @@ def main(args: argparse.Namespace) -> int:
                         done[key] = n
                 summary = job.result()
             except KeyboardInterrupt:
-                # A Ctrl-C from a terminal has reached the workers too; a SIGINT sent to this process alone (by a
-                # supervisor, or `kill -INT`) has not, and leaving the pool would wait for their trials.
+                # A Ctrl-C from a terminal has reached the workers too; a SIGINT or a SIGTERM sent to this process
+                # alone (by a supervisor, `kill -INT` or `kill`) has not, and leaving the pool would wait for their
+                # trials.
                 for child in multiprocessing.active_children():
                     child.terminate()
                 raise
     except BrokenProcessPool:
-        if interrupted.raised:
-            raise KeyboardInterrupt from None
+        if interrupted.raised:  # the workers' end came from the signal that stopped the run
+            raise (Terminated if interrupted.terminated else KeyboardInterrupt) from None
         print(f"error: a worker process ended before its trial was done (it was killed, for example for lack of "
               f"memory); the trials finished before are kept in {out}/, and the same command with --resume goes "
               "on from them", file=sys.stderr)

@@ -116,6 +116,17 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     assert again.returncode == 0, again.stderr
     assert f"reused 2 finished trial(s) from {out}/ (seeds 0, 1)" in again.stdout
     assert json.loads((out / "summary.json").read_text()) == summary
+    # A kept trial whose feedback log is gone runs again, which brings its log back and gives the same result.
+    log_1 = (out / "feedback_seed1.jsonl").read_bytes()
+    (out / "feedback_seed1.jsonl").unlink()
+    mended = run_cli("learn", "--trials", "2", "--updates", "2", "--first-batch", "4", "--batch", "3",
+                     "--samples", "100", "--eval-episodes", "3", "--no-progress", "--implied-preferences",
+                     "--artificial-rewards", "sample", "--resume", "--out", str(out))
+    assert mended.returncode == 0, mended.stderr
+    assert f"note: {out}/ keeps the trial(s) of seed(s) 1 without their feedback log; they run again" in mended.stderr
+    assert f"reused 1 finished trial(s) from {out}/ (seeds 0)" in mended.stdout
+    assert (out / "feedback_seed1.jsonl").read_bytes() == log_1
+    assert json.loads((out / "summary.json").read_text()) == summary
     # With other settings the kept trials are not reused: one line, status 2, and they are still there.
     other = run_cli("learn", "--trials", "2", "--updates", "3", "--first-batch", "4", "--batch", "3",
                     "--samples", "100", "--eval-episodes", "3", "--no-progress", "--implied-preferences",
@@ -139,6 +150,25 @@ def test_a_gif_name_that_is_a_folder_is_refused_before_the_episode_runs(tmp_path
     folder.mkdir()
     result = run_cli("episode", "--gif", str(folder))
     assert result.returncode == 2 and "Traceback" not in result.stderr and "is a folder" in result.stderr
+    slash = run_cli("episode", "--gif", str(tmp_path / "other.gif") + "/")
+    assert slash.returncode == 2 and "is a folder" in slash.stderr and not (tmp_path / "other.gif").exists()
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self").is_dir(), reason="needs a folder that takes no new file")
+def test_a_gif_in_a_folder_that_takes_no_file_is_refused_before_the_episode_runs():
+    result = run_cli("episode", "--gif", "/proc/self/replay.gif")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "cannot write '/proc/self/replay.gif'" in result.stderr and result.stdout == ""
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_resume_on_a_folder_without_kept_trials_says_so_before_it_runs(tmp_path):
+    out = tmp_path / "mistyped"
+    result = run_cli("learn", "--trials", "1", "--updates", "1", "--first-batch", "3", "--samples", "20",
+                     "--eval-episodes", "0", "--no-progress", "--resume", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert (f"note: --resume found no finished trial of seed(s) 0 in {out}/ to reuse; all of them run (stop now if "
+            "the folder's name is mistyped)") in result.stderr
 
 
 def test_learn_refuses_an_output_folder_it_cannot_use(tmp_path):
@@ -202,6 +232,33 @@ def _simulating_children(pid):
         except (OSError, ValueError, IndexError):  # a process that ended meanwhile, or one of another user
             continue
     return found
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self/maps").is_file(), reason="finds the workers through Linux's /proc")
+def test_sigterm_to_the_command_line_ends_its_workers_with_it(tmp_path):
+    # `kill <pid>` (a scheduler's time limit, a script): left to its default, it ended the command line alone, and
+    # its workers finished their trials unseen. Here SIGINT is ignored, as in a job a script starts with `&`.
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
+                             "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "0",
+                             "--workers", "1", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    deadline = time.monotonic() + 300  # one worker: it starts the second trial once the first is kept
+    while not (out / "feedback_seed1.jsonl.running").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = _simulating_children(proc.pid)
+    assert len(workers) == 1, workers
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and stderr.strip().splitlines()[-1] == "terminated", stderr
+    assert "Traceback" not in stderr
+    gone = time.monotonic() + 10  # the worker was ended, not left to finish its trial
+    while pathlib.Path(f"/proc/{workers[0]}").exists() and time.monotonic() < gone:
+        time.sleep(0.05)
+    assert not pathlib.Path(f"/proc/{workers[0]}").exists()
+    assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()
+    assert not (out / "summary.json").exists()
 
 
 @pytest.mark.skipif(not pathlib.Path("/proc/self/maps").is_file(), reason="finds the worker through Linux's /proc")

@@ -307,6 +307,10 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     (tmp_path / "trial_seed9.json").write_text(json.dumps({"made_with": [], "result": {}}))
     with pytest.raises(ValueError, match="trial_seed9.json: it is not a result this package kept"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
+    (tmp_path / "trial_seed9.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"trial_seed9.json: it is not a result this package kept \(it has no "
+                                         r"'made_with' entry\)"):
+        run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
     (tmp_path / "trial_seed9.json").write_text("{half a fi")
     with pytest.raises(ValueError, match="trial_seed9.json: it is not a result this package kept"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
