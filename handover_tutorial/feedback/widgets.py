@@ -30,19 +30,21 @@ from handover_tutorial import params
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.records import RATING_MAX, RATING_MIN, Preference, Rating, Record, Same, Skip
 from handover_tutorial.replay import frames_to_gif
-from handover_tutorial.sim.record import Episode, Metrics
+from handover_tutorial.sim.record import METRIC_UNITS, Episode, Metrics
 
 #: The comparisons with the previous episode that :func:`rate` accepts, and the button text of each.
 PREFERENCES: dict[str, str] = {"better": "better", "worse": "worse", "same": "about the same"}
 
-# Metric name -> (label, unit, format) for the panel's table; SI units, as in Metrics.
-_METRIC_ROWS: tuple[tuple[str, str, str, str], ...] = (
-    ("handover_time", "handover time", "s", "{:.2f}"),
-    ("peak_force", "peak interaction force", "N", "{:.1f}"),
-    ("peak_torque", "peak interaction torque", "Nm", "{:.2f}"),
-    ("peak_force_rate", "peak force rate (jerk)", "N/s", "{:.0f}"),
-    ("time_to_peak_force", "time to force peak", "s", "{:.2f}"),
-    ("premature_slip", "slip in the robot's hand before the person's grip", "m", "{:.3f}"),
+# Metric name, label, unit and format for the panel's table; SI units, as in Metrics.
+_METRIC_ROWS: tuple[tuple[str, str, str, str], ...] = tuple(
+    (name, label, METRIC_UNITS[name], fmt) for name, label, fmt in (
+        ("handover_time", "handover time", "{:.2f}"),
+        ("peak_force", "peak interaction force", "{:.1f}"),
+        ("peak_torque", "peak interaction torque", "{:.2f}"),
+        ("peak_force_rate", "peak force rate (jerk)", "{:.0f}"),
+        ("time_to_peak_force", "time to force peak", "{:.2f}"),
+        ("premature_slip", "slip in the robot's hand before the person's grip", "{:.4f}"),
+    )
 )
 
 

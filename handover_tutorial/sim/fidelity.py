@@ -12,6 +12,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .record import METRIC_UNITS, OUTCOMES
+
 #: The paper's real ranges (SI units): metric -> (low, high, median or None).
 REAL_RANGES: dict[str, tuple[float, float, float | None]] = {
     "handover_time": (0.40, 2.0, 0.56),  # s
@@ -69,13 +71,8 @@ FAILURES: dict[str, dict] = {
     },
 }
 
-UNITS = {
-    "handover_time": "s",
-    "peak_force": "N",
-    "peak_torque": "Nm",
-    "peak_force_rate": "N/s",
-    "time_to_peak_force": "s",
-}
+#: The unit of each metric of :data:`REAL_RANGES` (SI).
+UNITS = {name: METRIC_UNITS[name] for name in REAL_RANGES}
 
 
 def fidelity_summary(
@@ -111,9 +108,7 @@ def fidelity_summary(
             "real_high": high,
             "real_median": median,
         }
-    outcomes = {
-        o: sum(r["outcome"] == o for r in rows) for o in ("success", "drop", "no_release", "unstable")
-    }
+    outcomes = {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES}
     return {"episodes": rows, "success_rate": len(ok) / len(rows), "outcomes": outcomes, "metrics": metrics}
 
 

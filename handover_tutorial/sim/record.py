@@ -13,6 +13,15 @@ import numpy as np
 #: The outcomes of an episode. ``no_release`` is the paper's time-out failure; ``unstable`` means the physics
 #: blew up (reported, never raised).
 OUTCOMES = ("success", "drop", "no_release", "unstable")
+#: The SI unit of each number in :class:`Metrics`, for tables and labels.
+METRIC_UNITS = {
+    "handover_time": "s",
+    "peak_force": "N",
+    "peak_torque": "Nm",
+    "peak_force_rate": "N/s",
+    "time_to_peak_force": "s",
+    "premature_slip": "m",
+}
 
 
 @dataclass(frozen=True)
