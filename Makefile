@@ -10,6 +10,8 @@ OUT ?= runs/paper
 install: $(VENV)/.installed
 
 $(VENV)/.installed: pyproject.toml constraints.txt
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
+	    { echo "error: $(PYTHON) is Python $$($(PYTHON) -c 'import platform; print(platform.python_version())'); the package needs 3.11 or newer (make PYTHON=python3.11 ...)" >&2; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[notebooks,dev]'
@@ -19,7 +21,7 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 run: install
 	$(PY) -m handover_tutorial learn --trials 5 --updates 10 --workers 2 --out $(OUT)
 
-# One handover with the paper's initial policy, its metrics as JSON.
+# One handover with the paper's initial policy and its metrics (add --json to the command for JSON).
 episode: install
 	$(PY) -m handover_tutorial episode --speed 0.5 --seed 0
 

@@ -23,6 +23,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from handover_tutorial.files import file_in_the_way
+
 #: Environment variables that pin numpy's BLAS (and OpenMP) to one thread in the kernel.
 ONE_THREAD = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
 
@@ -154,6 +156,9 @@ def build(
 
     paths = chapter_notebooks(root, names)
     outdir = Path(outdir)
+    blocking = file_in_the_way(outdir)
+    if blocking is not None:  # said before the chapters run for minutes
+        raise ValueError(f"outdir = {str(outdir)!r} cannot be a folder: {str(blocking)!r} is a file")
     outdir.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(max_workers=workers) as pool:
         chapters = list(pool.map(lambda p: execute_chapter(p, test_mode=test_mode), paths))

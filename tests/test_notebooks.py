@@ -192,3 +192,12 @@ def test_graded_cells_write_nothing_to_stderr(path, executed):
         if output.get("output_type") == "stream" and output.get("name") == "stderr"
     ]
     assert not noisy, f"{path.name}: graded cells {noisy} wrote to stderr"
+
+
+def test_the_book_names_a_file_in_the_way_before_any_chapter_runs(tmp_path):
+    (tmp_path / "taken").write_text("not a folder")
+    result = subprocess.run([sys.executable, "-m", "handover_tutorial.book", str(tmp_path / "taken" / "book"),
+                             "--chapters", CHAPTERS[0].parent.name], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"cannot be a folder: '{tmp_path / 'taken'}' is a file" in result.stderr
+    assert (tmp_path / "taken").read_text() == "not a folder"
