@@ -45,13 +45,13 @@ LATE_WARNING = ("numpy was imported before handover_tutorial, so the arithmetic 
                 "handover_tutorial/arithmetic.py); HANDOVER_TUTORIAL_NATIVE_ARITHMETIC=1 silences this.")
 #: The spellings of "yes" that the package's switches in the environment accept (any case, spaces ignored).
 YES = frozenset({"1", "true", "yes", "on"})
+#: Set to 1 for each CPU's own (fastest) code paths.
+OPT_OUT = "HANDOVER_TUTORIAL_NATIVE_ARITHMETIC"
 
 
 def env_flag(name: str) -> bool:
     """True when the environment variable ``name`` says yes (1, true, yes or on); unset or anything else: False."""
     return os.environ.get(name, "").strip().lower() in YES
-#: Set to 1 for each CPU's own (fastest) code paths.
-OPT_OUT = "HANDOVER_TUTORIAL_NATIVE_ARITHMETIC"
 
 
 def _cpu_flags() -> set[str]:

@@ -1,9 +1,11 @@
-"""Every figure the chapters and ``make run`` show. Each function draws on axes it is given (or makes them) and
-returns the figure, so chapters, the command line and headless tests (Agg) share one implementation.
+"""The figures of the experiment, which ``make run`` writes and the chapters show. Each function draws on axes it
+is given (or makes them), so chapters, the command line and headless tests (Agg) share one implementation; all
+but :func:`plot_live_curve` (which redraws the axes it is given) return the figure.
 
 Chapter 4 uses :func:`handover_forces`; chapter 9 :func:`plot_live_curve`; chapter 8 and
 ``python -m handover_tutorial learn`` use :func:`learning_curve`, :func:`policy_parameters`,
-:func:`gp_length_scales` and :func:`save_experiment_figures`.
+:func:`gp_length_scales` and :func:`save_experiment_figures`. The chapters draw their one-off explorations
+(a spring's step response, a sweep of one parameter) in their own cells, where the student can change them.
 """
 
 from __future__ import annotations

@@ -143,7 +143,7 @@ def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = R
     Returns q in [1, 10]; 10 only for a handover with no penalty at all.
     """
     metrics = _metrics_mapping(metrics)
-    lam = dynamic_fraction(speed)
+    fraction = dynamic_fraction(speed)  # 0 static, 1 dynamic
     outcome = metrics.get("outcome")
     if outcome not in OUTCOMES:
         raise ValueError(f"outcome {outcome!r} is not one of {OUTCOMES}")
@@ -157,12 +157,12 @@ def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = R
     t, force, rate, torque = (_metric(metrics, key) for key in QUALITY_METRICS)
 
     def blend(static: float, dynamic: float) -> float:
-        return static + lam * (dynamic - static)
+        return static + fraction * (dynamic - static)
 
     penalty = (
         blend(taste.time_weight_static, taste.time_weight_dynamic)
         * _softplus_hinge(t, blend(taste.time_ok_static, taste.time_ok_dynamic), taste.time_width)
-        + (1.0 - lam)
+        + (1.0 - fraction)
         * taste.time_fast_weight_static
         * _softplus_hinge(-t, -taste.time_fast_static, taste.time_width)
         + blend(taste.force_weight_static, taste.force_weight_dynamic)

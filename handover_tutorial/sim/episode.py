@@ -231,9 +231,9 @@ def _simulate(
         q, dq, reading, tcp, orn, rot = control.step(ref_pos, ref_vel, counts)
         wrench = sensor.interaction(reading, rot)
         fx, fy, fz = wrist_filter(wrench)[:3].tolist()
-        felt = math.sqrt(fx * fx + fy * fy + fz * fz)
-        counts = law.command(weight - felt)
-        if contact_stop is not None and felt > contact_stop and not generator.finished:
+        human_force = math.sqrt(fx * fx + fy * fy + fz * fz)  # F_h; the robot still carries F_l = W − F_h
+        counts = law.command(weight - human_force)
+        if contact_stop is not None and human_force > contact_stop and not generator.finished:
             generator.finish()
         pose = human.pose()
         hand_pos = pose[0]
