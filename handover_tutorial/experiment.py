@@ -84,6 +84,9 @@ def person_of_kind(person: str):
 def simulate(episode_id: int, context: np.ndarray, omega: np.ndarray, seed: int, person: str = "varied") -> dict:
     """Run one simulated handover; return what the rater and the summary need (small, picklable).
 
+    episode_id: the episode's number in its trial (unused here: the loop's runner interface passes it);
+    context: (1,) the hand speed s in m/s; omega: (7,) the parameters in the paper's units and order
+    (:mod:`handover_tutorial.params`); seed: the episode's seed (person, tracker noise).
     person: one of :data:`PERSON_KINDS`; with "varied" the seed draws the person, with "average" it decides
     the tracker's noise only (:meth:`~handover_tutorial.sim.human.Person.average`)."""
     from handover_tutorial.sim.episode import run_episode

@@ -133,7 +133,7 @@ class Robot:
     # --- state ---------------------------------------------------------------------------------------------
 
     def reset(self, q_arm: np.ndarray, q_fingers: np.ndarray) -> None:
-        """Place the joints (rad, m) at rest."""
+        """Place the joints at rest: q_arm (7,) in rad, q_fingers (1,) the finger slide in m."""
         c = self.world.client
         for j, v in zip(self.arm_joints, q_arm, strict=True):
             p.resetJointState(self.body, j, float(v), 0.0, physicsClientId=c)

@@ -97,6 +97,11 @@ class WristSensor:
         self.lever = np.cross(force, torque) / max(float(force @ force), 1e-12)
 
     def interaction(self, reading: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """The person's wrench (6,) [N, Nm] in the hand frame: the static hold's reading minus this one.
+
+        reading: (6,) the wrist sensor's force and torque now, in the palm frame; rotation: (3, 3) the hand's
+        orientation now (world from hand), which turns the hold's weight into today's hand frame.
+        """
         fx, fy, fz = (
             self.hold_world @ rotation
         ).tolist()  # Rᵀ F_hold, the hold's force in today's hand frame
