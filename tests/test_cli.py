@@ -54,6 +54,7 @@ def test_param_override_reaches_the_simulation():
         (["--param", "stiffness_y"], ["NAME=VALUE"]),
         (["--seed", "-5"], ["--seed", "-5 must be at least 0"]),
         (["--seed", "1.5"], ["--seed", "'1.5' is not an integer"]),
+        (["--bogus"], ["unrecognized arguments: --bogus", "(see python -m handover_tutorial episode --help)"]),
     ],
 )
 def test_mistakes_give_one_clear_line_and_status_2(args, words):
