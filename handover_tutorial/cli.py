@@ -20,7 +20,7 @@ from handover_tutorial import params as P
 from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
-from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS
+from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings
 
 EXIT_USAGE = 2
 
@@ -121,6 +121,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    paper = LoopSettings()  # the paper's settings are the defaults of learn
     parser = _Parser(
         prog="python -m handover_tutorial",
         description="Learning dynamic robot-to-human object handover from human feedback, in PyBullet.",
@@ -157,18 +158,20 @@ def build_parser() -> argparse.ArgumentParser:
         "summary.json, the feedback logs and the figures to --out.",
     )
     learn.add_argument("--trials", type=_positive_int, default=5, help="independent learning trials (5)")
-    learn.add_argument("--updates", type=_positive_int, default=10, help="policy updates H per trial (10)")
+    learn.add_argument("--updates", type=_positive_int, default=paper.n_updates,
+                       help=f"policy updates H per trial ({paper.n_updates})")
     learn.add_argument("--out", type=_folder, default="runs/paper", help="output folder (default runs/paper)")
     learn.add_argument("--workers", type=_positive_int, default=1, help="trials run in parallel processes (1)")
     learn.add_argument("--seed", type=_count, default=0,
                        help="base seed, an integer >= 0; trial k uses seed + k (default 0)")
-    learn.add_argument("--first-batch", type=_positive_int, default=40,
-                       help="episodes L before the first update (the paper's 40)")
-    learn.add_argument("--batch", type=_positive_int, default=10, help="episodes L before each later update (10)")
-    learn.add_argument("--samples", type=_at_least_two, default=500,
-                       help="artificial samples Q per C-REPS update (the paper's 500)")
-    learn.add_argument("--epsilon", type=_positive_float, default=0.75,
-                       help="the KL bound of each C-REPS update in nats (the paper's 0.75)")
+    learn.add_argument("--first-batch", type=_positive_int, default=paper.first_batch,
+                       help=f"episodes L before the first update (the paper's {paper.first_batch})")
+    learn.add_argument("--batch", type=_positive_int, default=paper.batch,
+                       help=f"episodes L before each later update ({paper.batch})")
+    learn.add_argument("--samples", type=_at_least_two, default=paper.n_artificial,
+                       help=f"artificial samples Q per C-REPS update (the paper's {paper.n_artificial})")
+    learn.add_argument("--epsilon", type=_positive_float, default=paper.epsilon,
+                       help=f"the KL bound of each C-REPS update in nats (the paper's {paper.epsilon:g})")
     learn.add_argument("--rater", choices=RATER_KINDS, default="noisy",
                        help="; ".join(f"{kind}: {text}" for kind, text in RATER_DESCRIPTIONS.items())
                        + " (default noisy)")

@@ -38,7 +38,7 @@ from threadpoolctl import threadpool_limits
 from handover_tutorial import params
 from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, to_gp_data
 from handover_tutorial.learn.creps import creps_update
-from handover_tutorial.learn.gp import LatentRewardGP
+from handover_tutorial.learn.gp import RATING_SCALE_MIDDLE, LatentRewardGP
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
 #: How the reward model scores the Q artificial samples, with what each does (printed beside the results). The
@@ -59,11 +59,11 @@ class LoopSettings:
     batch: int = 10  # L before every later update
     n_artificial: int = 500  # Q
     epsilon: float = 0.75  # the relative-entropy bound of C-REPS
-    context_low: float = 0.1  # μ(s): uniform hand speeds in m/s
-    context_high: float = 1.0
+    context_low: float = params.SPEED_MIN  # μ(s): uniform hand speeds in m/s, 0.1-1.0
+    context_high: float = params.SPEED_MAX
     optimize_hyperparameters: bool = True  # refit GP hyperparameters by the Laplace evidence at every update
     gp_restarts: int = 2
-    reward_mean: float = 5.5  # the GP's constant prior mean, the middle of the 1-10 scale
+    reward_mean: float = RATING_SCALE_MIDDLE  # the GP's constant prior mean, 5.5: the middle of the 1-10 scale
     # Also give the GP a preference for every two ratings more than one point apart, as the authors' code does
     # (feedback.records.to_gp_data). Off: a rating already enters through its own likelihood.
     implied_preferences: bool = False
