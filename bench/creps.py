@@ -2,7 +2,9 @@
 
 Prints the median time of a whole update and of its two halves (solving the dual, the weighted fit), and, side
 by side in the same run, the dual solved with the analytic gradient against the same solve with scipy's
-finite-difference gradient. The target for a whole update is 20 ms. Writes bench/results/creps.json.
+finite-difference gradient, alone and inside a whole update. (The finite-difference objective is the dual's
+value from the same function, whose gradient it leaves unused.) The target for a whole update is 20 ms.
+Writes bench/results/creps.json.
 
 Run: ``.venv/bin/python bench/creps.py``.
 """
@@ -24,6 +26,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
+from handover_tutorial.learn import creps  # noqa: E402
 from handover_tutorial.learn.creps import (  # noqa: E402
     creps_dual,
     creps_update,
@@ -38,7 +41,7 @@ Q = 500
 REPEATS = 50
 TARGET_MS = 20.0
 EPSILON = 0.75
-from results_file import write_results  # noqa: E402
+from results_file import no_options, write_results  # noqa: E402
 
 
 def _problem(seed: int):
@@ -62,16 +65,32 @@ def _median_ms(fn, repeats=REPEATS) -> float:
     return 1e3 * float(np.median(times))
 
 
-def _solve_without_gradient(r, phi):
+def _solve_without_gradient(r, phi, epsilon=EPSILON, min_eta=1e-6):
     def value(x):
-        return creps_dual(np.exp(x[0]), x[1:], r, phi, EPSILON)[0]
+        return creps_dual(np.exp(x[0]), x[1:], r, phi, epsilon)[0]
 
-    bounds = [(np.log(1e-6), None)] + [(None, None)] * phi.shape[1]
+    bounds = [(np.log(min_eta), None)] + [(None, None)] * phi.shape[1]
     return minimize(value, np.zeros(1 + phi.shape[1]), method="L-BFGS-B", bounds=bounds,
                     options={"maxiter": 1000, "ftol": 1e-12, "gtol": 1e-8})
 
 
+def _solve_dual_without_gradient(r, phi, epsilon, min_eta=1e-6):
+    """:func:`solve_dual`'s contract, solved with finite-difference gradients (for the whole-update timing)."""
+    result = _solve_without_gradient(r, phi, epsilon, min_eta)
+    return float(np.exp(result.x[0])), result.x[1:].copy(), result
+
+
+def _update_without_gradient(policy, s, omegas, rewards):
+    original = creps.solve_dual
+    creps.solve_dual = _solve_dual_without_gradient
+    try:
+        return creps_update(policy, s, omegas, rewards, EPSILON)
+    finally:
+        creps.solve_dual = original
+
+
 def main() -> dict:
+    no_options(__doc__)
     policy, s, omegas, rewards = _problem(seed=0)
     r, _ = standardise_rewards(rewards)
     phi = linear_features(s[:, None])
@@ -82,6 +101,7 @@ def main() -> dict:
     update_ms = _median_ms(lambda: creps_update(policy, s, omegas, rewards, EPSILON))
     dual_ms = _median_ms(lambda: solve_dual(r, phi, EPSILON))
     dual_fd_ms = _median_ms(lambda: _solve_without_gradient(r, phi))
+    update_fd_ms = _median_ms(lambda: _update_without_gradient(policy, s, omegas, rewards))
     fit_ms = _median_ms(lambda: weighted_ml(s[:, None], omegas, diag.weights))
 
     figures = {
@@ -93,6 +113,8 @@ def main() -> dict:
         "dual_analytic_gradient_ms": dual_ms,
         "dual_finite_difference_ms": dual_fd_ms,
         "finite_difference_over_analytic": dual_fd_ms / dual_ms,
+        "update_finite_difference_ms": update_fd_ms,
+        "update_finite_difference_over_analytic": update_fd_ms / update_ms,
         "weighted_ml_ms": fit_ms,
         "iterations_analytic": diag.n_iterations,
         "function_evaluations_finite_difference": int(no_grad.nfev),
@@ -110,6 +132,8 @@ def main() -> dict:
     print(f"  dual, finite diffs     {dual_fd_ms:8.3f} ms   "
           f"({dual_fd_ms / dual_ms:.1f}x the analytic gradient, {no_grad.nfev} evaluations)")
     print(f"  weighted ML fit        {fit_ms:8.3f} ms")
+    print(f"  whole update, finite-difference dual {update_fd_ms:8.3f} ms   "
+          f"({update_fd_ms / update_ms:.1f}x the update with the analytic gradient)")
     print(f"  KL = {diag.kl:.4f} (ε = {EPSILON}), "
           f"effective sample size {diag.effective_sample_size:.1f} of {Q}")
     write_results("creps", figures)

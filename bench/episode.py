@@ -9,7 +9,10 @@ has the full scene in contact: grasp, person, release) and reports, side by side
 - the same two figures in CPU time of this process, which other work on a shared machine disturbs less;
 - the mean wall time per episode (the learning experiment runs ~700 of them; goal well under 0.5 s);
 - a 5 s static hold at the episode's hold command: how far the bottle slid in the hand (the grasp is stable at
-  the chosen rate).
+  the chosen rate);
+- what pinning the arithmetic costs (handover_tutorial/arithmetic.py): the CPU time of the same three episodes
+  in fresh processes, with the pinned and with each CPU's own code paths, run in turn (five of each; the
+  least CPU time of each kind is compared, as a shared machine's disturbances only ever add time).
 
 One core: BLAS is held to one thread (as in the test suite); the episodes run one after another in one
 process.
@@ -26,10 +29,13 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import handover_tutorial  # noqa: E402, F401, I001  (first: the same arithmetic on every CPU)
 
 import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from handover_tutorial import arithmetic  # noqa: E402
 from handover_tutorial.sim import world as world_module  # noqa: E402
 from handover_tutorial.sim.episode import run_episode  # noqa: E402
 from handover_tutorial.sim.grip import FingerLaw  # noqa: E402
@@ -39,7 +45,7 @@ from handover_tutorial.sim.scene import BOTTLE_WEIGHT, ArmControl, Scene, static
 SPEEDS = tuple(round(0.1 * k, 1) for k in range(1, 11))
 SEEDS = (0, 1)
 HOLD_SECONDS = 5.0
-from results_file import write_results  # noqa: E402
+from results_file import no_options, write_results  # noqa: E402
 
 
 class _PhysicsClock:
@@ -86,7 +92,42 @@ def static_hold_slip(seconds: float = HOLD_SECONDS) -> dict:
     return {"seconds": seconds, "hold_counts": counts, "slip_m": float(np.linalg.norm(end - start))}
 
 
+#: Run in a fresh process: three episodes after a warm-up, and their CPU time in seconds on the last line.
+_CPU_PROBE = """
+import handover_tutorial, time
+from handover_tutorial.sim.episode import run_episode
+run_episode(speed=0.5, seed=99)
+start = time.process_time()
+for speed in (0.2, 0.5, 0.8):
+    run_episode(speed=speed, seed=0)
+print(handover_tutorial.arithmetic.STATUS)
+print(time.process_time() - start)
+"""
+
+
+def arithmetic_cost(rounds: int = 5) -> dict:
+    """CPU seconds of :data:`_CPU_PROBE` with the pinned arithmetic and with the CPU's own, alternately."""
+    base = dict(os.environ)
+    if arithmetic.STATUS == "pinned":  # this process pinned them: let each child decide afresh
+        base.pop("OPENBLAS_CORETYPE", None)
+        base.pop("NPY_DISABLE_CPU_FEATURES", None)
+    base.pop(arithmetic.OPT_OUT, None)
+    kinds = {"pinned": base, "native": {**base, arithmetic.OPT_OUT: "1"}}
+    seconds = {kind: [] for kind in kinds}
+    status = {}
+    for _ in range(rounds):
+        for kind, env in kinds.items():
+            out = subprocess.run([sys.executable, "-c", _CPU_PROBE], env=env, capture_output=True, text=True,
+                                 check=True).stdout.split("\n")
+            status[kind] = out[-3]
+            seconds[kind].append(float(out[-2]))
+    pinned, native = (min(seconds[k]) for k in kinds)
+    return {"cpu_s": seconds, "status": status, "least_pinned_s": pinned, "least_native_s": native,
+            "pinned_over_native": pinned / native}
+
+
 def main() -> dict:
+    no_options(__doc__)
     run_episode(speed=0.5, seed=99)  # warm-up: the joined robot URDF and the home posture are made once
     rows = []
     with _PhysicsClock(world_module.p) as clock:
@@ -118,6 +159,7 @@ def main() -> dict:
     phys_wall = sum(r["physics_wall_s"] for r in rows)
     phys_cpu = sum(r["physics_cpu_s"] for r in rows)
     hold = static_hold_slip()
+    cost = arithmetic_cost()
     figures = {
         "real_time_factor": sim / wall,
         "wall_over_physics": wall / phys_wall,
@@ -134,6 +176,7 @@ def main() -> dict:
             o: sum(r["outcome"] == o for r in rows) for o in ("success", "drop", "no_release", "unstable")
         },
         "static_hold": hold,
+        "arithmetic_cost": cost,
         "per_episode": rows,
         "blas_threads": os.environ["OPENBLAS_NUM_THREADS"],
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
@@ -160,6 +203,12 @@ def main() -> dict:
     print(
         f"  static hold {hold['seconds']:g} s at {hold['hold_counts']:.0f} counts: bottle slid "
         f"{hold['slip_m'] * 1000:.3f} mm in the hand"
+    )
+    print(
+        f"  arithmetic: three episodes take {cost['least_pinned_s']:.2f} s of CPU pinned "
+        f"({cost['status']['pinned']}), {cost['least_native_s']:.2f} s with the CPU's own code "
+        f"({cost['status']['native']}): ratio {cost['pinned_over_native']:.2f} (least of "
+        f"{len(cost['cpu_s']['pinned'])} fresh processes each)"
     )
     write_results("episode", figures)
     return figures

@@ -62,8 +62,11 @@ def kept_trials(folder: Path) -> list[tuple[dict, TrialResult]]:
     found = []
     for path in folder.iterdir():
         if pattern.match(path.name):
-            kept = json.loads(path.read_text())
-            found.append((kept["made_with"], TrialResult.from_dict(kept["result"])))
+            try:
+                kept = json.loads(path.read_text())
+                found.append((kept["made_with"], TrialResult.from_dict(kept["result"])))
+            except (ValueError, KeyError, TypeError, AttributeError) as error:
+                raise ValueError(f"{path} is not a trial kept by `learn` ({type(error).__name__}: {error})") from None
     return sorted(found, key=lambda item: item[1].seed)
 
 
@@ -100,7 +103,11 @@ def main() -> int:
     parser.add_argument("folders", type=Path, nargs="+", help="output folders of `learn` runs (--out)")
     add_name_option(parser, "failures")
     args = parser.parse_args()
-    kept = {folder: kept_trials(folder) if folder.is_dir() else [] for folder in args.folders}
+    try:
+        kept = {folder: kept_trials(folder) if folder.is_dir() else [] for folder in args.folders}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     for folder, trials in kept.items():
         if not trials:
             print(f"error: {folder} holds no trials kept by `learn` ({TRIAL_FILE.format(seed='<k>')})",

@@ -31,11 +31,10 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import handover_tutorial  # noqa: E402, F401, I001  (first: the same arithmetic on every CPU)
 
-import argparse  # noqa: E402
 from concurrent.futures import ProcessPoolExecutor  # noqa: E402
 
 import numpy as np  # noqa: E402
-from results_file import write_results  # noqa: E402
+from results_file import parser_for, whole_number, write_results  # noqa: E402
 
 from handover_tutorial.experiment import gp_inputs  # noqa: E402
 from handover_tutorial.feedback.rater import SimulatedRater  # noqa: E402
@@ -96,15 +95,15 @@ def evaluate(train: list[dict], test: list[dict], rater: SimulatedRater, setting
 
 
 def main() -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--test", type=int, default=100, help="held-out episodes (default 100)")
-    parser.add_argument("--repeats", type=int, default=5, help="orders of the episodes and rater seeds (default 5)")
-    parser.add_argument("--workers", type=int, default=2, help="processes for the simulation (default 2)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser = parser_for(__doc__)
+    parser.add_argument("--test", type=whole_number(3, 10000), default=100, help="held-out episodes (default 100)")
+    parser.add_argument("--repeats", type=whole_number(1, 1000), default=5,
+                        help="orders of the episodes and rater seeds (default 5)")
+    parser.add_argument("--workers", type=whole_number(1, 64), default=2,
+                        help="processes for the simulation (default 2)")
+    parser.add_argument("--seed", type=whole_number(0, 2**32 - 1), default=0,
+                        help="seed of the episodes drawn (default 0)")
     args = parser.parse_args()
-    if min(args.test, args.repeats, args.workers) < 1 or args.test < 3:
-        parser.error(f"--test = {args.test} must be >= 3, --repeats = {args.repeats} and --workers = "
-                     f"{args.workers} >= 1")
     settings = LoopSettings()
     rng = np.random.default_rng(args.seed)
     policy = LinearGaussianPolicy.initial()

@@ -23,7 +23,7 @@ from handover_tutorial.sim.fidelity import FAILURES, fidelity_summary, markdown_
 
 SPEEDS = tuple(round(0.1 * k, 1) for k in range(1, 11))
 SEEDS = (0, 1)
-from results_file import write_results  # noqa: E402
+from results_file import no_options, write_results  # noqa: E402
 
 
 def failures() -> list[dict]:
@@ -47,6 +47,7 @@ def failures() -> list[dict]:
 
 
 def main() -> dict:
+    no_options(__doc__)
     summary = fidelity_summary(speeds=SPEEDS, seeds=SEEDS)
     summary["failures"] = failures()
     print(markdown_table(summary))

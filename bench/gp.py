@@ -2,9 +2,13 @@
 
 E episodes with d = 8 inputs (hand speed + 7 parameters, unit box); about 30% get an absolute rating (rounded,
 noisy), the others a noisy preference against the previous episode. For E = 40, 140, 500, 1000 it times the
-MAP with fixed hyperparameters, a full fit (evidence maximisation, 3 starts) and prediction at Q = 500 points,
-and, side by side in the same run, the MAP by the textbook dense form (B = I + W^½ K W^½ with W^½ from an
-eigendecomposition at every Newton step) to show what the sparse row factor of W saves.
+MAP with fixed hyperparameters (``fit(optimize=False)``: the kernel matrix and the MAP, as the experiment calls
+it), a full fit (evidence maximisation, with the learning loop's number of starts) and prediction at Q = 500
+points, and, side by side in the same run and on the same kernel matrix, the MAP of ``laplace_map`` against the
+MAP by the textbook dense form (B = I + W^½ K W^½ with W^½ from an eigendecomposition at every Newton step),
+each the best of three runs, to show what the sparse row factor of W saves.
+
+One core: BLAS is held to one thread (as in the test suite and the other benchmarks).
 
 Run: .venv/bin/python bench/gp.py   (figures printed and written to bench/results/gp.json)
 """
@@ -12,19 +16,23 @@ Run: .venv/bin/python bench/gp.py   (figures printed and written to bench/result
 from __future__ import annotations
 
 import os
-import platform
-import time
 
-import handover_tutorial  # noqa: F401  (first: the same arithmetic on every CPU)
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
-# isort: split
-import numpy as np
-from results_file import write_results
-from scipy.linalg import cho_solve, cholesky, eigh
+import handover_tutorial  # noqa: E402, F401, I001  (first: the same arithmetic on every CPU)
 
-from handover_tutorial.learn.gp import LatentRewardGP
-from handover_tutorial.learn.kernels import se_ard
-from handover_tutorial.learn.laplace import log_likelihood
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from results_file import no_options, write_results  # noqa: E402
+from scipy.linalg import cho_solve, cholesky, eigh  # noqa: E402
+
+from handover_tutorial.learn.gp import LatentRewardGP  # noqa: E402
+from handover_tutorial.learn.kernels import se_ard  # noqa: E402
+from handover_tutorial.learn.laplace import laplace_map, log_likelihood  # noqa: E402
+from handover_tutorial.learn.loop import LoopSettings  # noqa: E402
 
 SIZES = (40, 140, 500, 1000)
 Q = 500
@@ -90,6 +98,8 @@ def best_of(fn, repeats):
 
 
 def main() -> dict:
+    no_options(__doc__)
+    restarts = LoopSettings().gp_restarts
     rows = []
     for E in SIZES:
         X, _, prefs, ratings = experiment_like(E)
@@ -100,19 +110,24 @@ def main() -> dict:
         f_map = gp.latent_reward
         t_pred, _ = best_of(lambda gp=gp, Xq=Xq: gp.predict(Xq), 3)
         K = se_ard(X, X, gp.lengthscales, gp.signal_var) + gp.jitter * np.eye(E)
-        t_dense, f_dense = best_of(lambda K=K, p=prefs, r=ratings: dense_reference_map(K, p, r, 0.5, 0.5, 5.5), 1)
+        mean = gp.laplace.mean
+        t_core, core = best_of(lambda K=K, p=prefs, r=ratings, m=mean: laplace_map(K, p, r, 0.5, 0.5, m), 3)
+        t_dense, f_dense = best_of(lambda K=K, p=prefs, r=ratings, m=mean: dense_reference_map(K, p, r, 0.5, 0.5, m), 3)
         full = LatentRewardGP()
-        t_full, full = best_of(lambda full=full, X=X, p=prefs, r=ratings: full.fit(X, p, r, n_restarts=3), 1)
+        t_full, full = best_of(lambda full=full, X=X, p=prefs, r=ratings: full.fit(X, p, r, n_restarts=restarts), 1)
         rows.append({
             "E": E, "n_preferences": len(prefs), "n_ratings": len(ratings[0]), "newton_steps": n_iter,
-            "map_s": t_map, "map_dense_reference_s": t_dense, "dense_over_sparse": t_dense / t_map,
-            "max_abs_diff_dense_vs_sparse": float(np.max(np.abs(f_dense - f_map))),
+            "map_s": t_map, "map_on_K_s": t_core, "map_dense_reference_s": t_dense,
+            "dense_over_sparse": t_dense / t_core,
+            "max_abs_diff_dense_vs_sparse": float(np.max(np.abs(f_dense - core.f))),
+            "max_abs_diff_fit_vs_map_on_K": float(np.max(np.abs(core.f - f_map))),
             "full_fit_s": t_full, "predict_Q500_s": t_pred,
             "full_fit_evidence": full.log_evidence,
         })
         r = rows[-1]
         print(f"E={E:5d}  N={r['n_preferences']:4d} M={r['n_ratings']:4d}  MAP {t_map * 1e3:8.1f} ms "
-              f"({n_iter} steps; dense form {t_dense * 1e3:8.1f} ms, ×{r['dense_over_sparse']:.1f})  "
+              f"({n_iter} steps; on K {t_core * 1e3:8.1f} ms, dense form {t_dense * 1e3:8.1f} ms, "
+              f"×{r['dense_over_sparse']:.1f})  "
               f"full fit {t_full:7.2f} s  predict Q={Q} {t_pred * 1e3:6.1f} ms")
     by_e = {r["E"]: r for r in rows}
     checks = {
@@ -123,7 +138,7 @@ def main() -> dict:
         verdict = "ok" if value < TARGETS[name] else "MISSED"
         print(f"target {name}: {value:.3f} s (< {TARGETS[name]} s) {verdict}")
     result = {
-        "rows": rows, "targets_s": TARGETS, "measured_s": checks,
+        "rows": rows, "targets_s": TARGETS, "measured_s": checks, "full_fit_restarts": restarts,
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                     "blas_threads_env": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}},
     }

@@ -57,7 +57,7 @@ def main() -> int:
     try:
         summary = json.loads(args.summary.read_text())
         names, rows = switched_off(summary)
-    except (OSError, ValueError, KeyError) as error:
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         print(f"error: cannot read {args.summary}: {error}", file=sys.stderr)
         return 2
     rows.sort(key=lambda r: (r["learned_policy"] is None, r["learned_policy"] or 0.0))

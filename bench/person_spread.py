@@ -90,9 +90,7 @@ def _handover_group(t: np.ndarray, selected: np.ndarray) -> dict:
 
 
 def main() -> dict:
-    args = vector_benchmark_options(__doc__, default_seeds=12)
-    if args.seeds < 2:
-        raise SystemExit(f"--seeds = {args.seeds}: a spread between people needs at least 2 people per speed")
+    args = vector_benchmark_options(__doc__, default_seeds=12, min_seeds=2)  # a spread needs 2 people a speed
     jobs = [(s, 5000 + k) for s in SPEEDS for k in range(args.seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
         out = np.array(list(pool.map(_episode, jobs, chunksize=4)), dtype=float)

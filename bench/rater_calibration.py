@@ -19,11 +19,10 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import handover_tutorial  # noqa: E402, F401, I001  (first: the same arithmetic on every CPU)
 
-import argparse  # noqa: E402
 from collections import Counter  # noqa: E402
 
 import numpy as np  # noqa: E402
-from results_file import write_results  # noqa: E402
+from results_file import parser_for, whole_number, write_results  # noqa: E402
 
 from handover_tutorial.experiment import PAPER_INITIAL_REWARD  # noqa: E402
 from handover_tutorial.feedback.rater import FIRM_TASTE, RaterTaste, true_quality  # noqa: E402
@@ -34,9 +33,10 @@ BANDS = ((0.1, 0.4), (0.4, 0.7), (0.7, 1.0))
 
 
 def main() -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=120)
-    parser.add_argument("--seed", type=int, default=0)
+    parser = parser_for(__doc__)
+    parser.add_argument("--episodes", type=whole_number(1, 100000), default=120,
+                        help="episodes of the initial policy (default 120)")
+    parser.add_argument("--seed", type=whole_number(0, 2**32 - 1), default=0, help="seed (default 0)")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     policy = LinearGaussianPolicy.initial()
@@ -67,7 +67,7 @@ def main() -> dict:
     print(f"initial policy, {args.episodes} episodes: mean true quality {figures['mean_true_quality']:.2f} "
           f"(paper's rater: {PAPER_INITIAL_REWARD}; ratio {figures['ours_over_paper']:.2f})")
     for band, value in bands.items():
-        print(f"  {band:<12} {value:.2f}")
+        print(f"  {band:<12} " + ("-  (no episode at these speeds)" if value is None else f"{value:.2f}"))
     print(f"  outcomes: {figures['outcomes']}")
     print(f"the \"firm\" rater (minds premature slip; sensitivity {FIRM_TASTE.sensitivity}): mean true quality "
           f"{firm.mean():.2f} on the same episodes")

@@ -37,16 +37,41 @@ def add_name_option(parser: argparse.ArgumentParser, default: str) -> None:
                         help=f"write the figures to bench/results/NAME.json (default {default})")
 
 
-def vector_benchmark_options(doc: str, default_seeds: int = 12) -> argparse.Namespace:
-    """Parse ``--seeds`` (episodes per speed and vector) and ``--workers`` (processes), both at least 1.
+def whole_number(low: int, high: int | None = None):
+    """An argparse ``type``: a whole number in [low, high] (no upper end for None); argparse names the option
+    and prints the message in one line when the text is not one."""
+
+    def parse(text: str) -> int:
+        allowed = f"[{low}, {high}]" if high is not None else f">= {low}"
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number (allowed: {allowed})") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"{value} is outside the allowed range {allowed}")
+        return value
+
+    return parse
+
+
+def parser_for(doc: str) -> argparse.ArgumentParser:
+    """An argument parser whose ``--help`` shows the script's docstring (the first line as its description)."""
+    return argparse.ArgumentParser(description=doc.splitlines()[0])
+
+
+def no_options(doc: str) -> None:
+    """For a benchmark without options: ``--help`` describes it, and anything else is refused before it runs
+    (rather than ignored while the benchmark overwrites its results)."""
+    parser_for(doc).parse_args()
+
+
+def vector_benchmark_options(doc: str, default_seeds: int = 12, min_seeds: int = 1) -> argparse.Namespace:
+    """Parse ``--seeds`` (episodes per speed and vector, min_seeds-1000) and ``--workers`` (processes, 1-64).
 
     doc: the script's docstring (its first line describes the script in ``--help``).
     """
-    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=default_seeds,
+    parser = parser_for(doc)
+    parser.add_argument("--seeds", type=whole_number(min_seeds, 1000), default=default_seeds,
                         help=f"episodes per speed and vector (default {default_seeds})")
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    args = parser.parse_args()
-    if args.seeds < 1 or args.workers < 1:
-        parser.error(f"--seeds = {args.seeds} and --workers = {args.workers} must be >= 1")
-    return args
+    parser.add_argument("--workers", type=whole_number(1, 64), default=2, help="processes (default 2)")
+    return parser.parse_args()

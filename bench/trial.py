@@ -16,11 +16,10 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import handover_tutorial  # noqa: E402, F401, I001  (first: the same arithmetic on every CPU)
 
-import argparse  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 
-from results_file import write_results  # noqa: E402
+from results_file import parser_for, whole_number, write_results  # noqa: E402
 
 from handover_tutorial import experiment  # noqa: E402
 from handover_tutorial.learn.loop import LoopSettings  # noqa: E402
@@ -29,9 +28,9 @@ TARGET_S = 90.0
 
 
 def main() -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--updates", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
+    parser = parser_for(__doc__)
+    parser.add_argument("--updates", type=whole_number(1, 100), default=10, help="updates H (default 10)")
+    parser.add_argument("--seed", type=whole_number(0, 2**32 - 1), default=0, help="the trial's seed (default 0)")
     args = parser.parse_args()
 
     simulated = {"time": 0.0, "episodes": 0}
