@@ -204,18 +204,27 @@ def test_ctrl_c_in_learn_prints_one_line_from_every_process(tmp_path):
     assert stderr.strip().splitlines()[-1] == "interrupted"
 
 
-def test_sigint_to_the_command_line_alone_stops_its_workers_too(tmp_path):
-    # `kill -INT <pid>` (a supervisor, a script) reaches the command line but not its workers: the run must stop
-    # there all the same, not finish the trials it had started.
-    out = tmp_path / "run"
+def _learn_in_its_second_trial(out, sigint=None):
+    """A two-trial ``learn`` on one worker, returned once its second trial has started (the first is kept).
+
+    sigint: how the command line starts out treating SIGINT (SIG_DFL as from a terminal, SIG_IGN as in a job a
+    script starts with ``&``); None leaves it as the test runner has it."""
     proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
                              "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "0",
                              "--workers", "1", "--no-progress", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 300  # one worker: it starts the second trial once the first is kept
+                            preexec_fn=None if sigint is None else lambda: signal.signal(signal.SIGINT, sigint))
+    deadline = time.monotonic() + 300
     while not (out / "feedback_seed1.jsonl.running").exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
+    return proc
+
+
+def test_sigint_to_the_command_line_alone_stops_its_workers_too(tmp_path):
+    # `kill -INT <pid>` (a supervisor, a script) reaches the command line but not its workers: the run must stop
+    # there all the same, not finish the trials it had started.
+    out = tmp_path / "run"
+    proc = _learn_in_its_second_trial(out, sigint=signal.SIG_DFL)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130 and stderr.strip().splitlines()[-1] == "interrupted", stderr
@@ -240,14 +249,7 @@ def test_sigterm_to_the_command_line_ends_its_workers_with_it(tmp_path):
     # `kill <pid>` (a scheduler's time limit, a script): left to its default, it ended the command line alone, and
     # its workers finished their trials unseen. Here SIGINT is ignored, as in a job a script starts with `&`.
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
-                             "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "0",
-                             "--workers", "1", "--no-progress", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    deadline = time.monotonic() + 300  # one worker: it starts the second trial once the first is kept
-    while not (out / "feedback_seed1.jsonl.running").exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
+    proc = _learn_in_its_second_trial(out, sigint=signal.SIG_IGN)
     workers = _simulating_children(proc.pid)
     assert len(workers) == 1, workers
     proc.send_signal(signal.SIGTERM)
@@ -267,13 +269,7 @@ def test_a_killed_worker_ends_learn_with_one_line_that_keeps_the_finished_trials
     # A worker killed from outside (the kernel's out-of-memory killer, say) breaks the pool: one line that says
     # what is kept and how to go on, no traceback, and the trial that had finished stays kept.
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
-                             "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "0",
-                             "--workers", "1", "--no-progress", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 300  # one worker: it runs the second trial once the first is kept
-    while not (out / "feedback_seed1.jsonl.running").exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
+    proc = _learn_in_its_second_trial(out)
     workers = _simulating_children(proc.pid)
     assert len(workers) == 1, workers
     os.kill(workers[0], signal.SIGKILL)
