@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -125,31 +126,40 @@ def test_a_corrupt_line_in_the_middle_names_its_number_and_changes_nothing(tmp_p
     assert path.read_bytes() == before  # not even the torn tail was cut
 
 
+def _forged(kind, *values):
+    """A record of ``kind`` with these field values, made without running its constructor's checks."""
+    record = object.__new__(kind)
+    for name, value in zip(kind.__dataclass_fields__, values, strict=True):
+        object.__setattr__(record, name, value)
+    return record
+
+
 def test_rejected_input_leaves_the_file_byte_for_byte_unchanged(tmp_path):
     path = tmp_path / "log.jsonl"
     log = FeedbackLog(path)
     _fill(log, 2)
     log.append(Rating(0, 4))
     before = path.read_bytes()
+    # Records forged around their own checks (fields set on a bare instance) must not get in either.
     attempts = [
-        lambda: log.append(Rating(0, 0)),
-        lambda: log.append(Rating(0, 11)),
-        lambda: log.append(Rating(0, 7.5)),
-        lambda: log.append(Rating(0, math.nan)),
-        lambda: log.append(Rating(5, 7)),  # unknown episode
-        lambda: log.append(Preference(1, 9)),  # unknown episode
-        lambda: log.append(Preference(1, 1)),  # self-preference
-        lambda: log.append(Same(0, 0)),
-        lambda: log.append({"kind": "rating", "episode_id": 0, "value": 5}),  # not a record
-        lambda: log.add_episode(0, 0.5, params.INITIAL_MEAN, METRICS),  # repeated id
-        lambda: log.add_episode(2, 1.5, params.INITIAL_MEAN, METRICS),  # speed out of range
-        lambda: log.add_episode(2, 0.5, params.as_array(d_min=700.0), METRICS),  # d_min > d_max
-        lambda: log.add_episode(2, 0.5, np.ones(3), METRICS),  # wrong shape
-        lambda: log.add_episode(2, 0.5, params.INITIAL_MEAN, METRICS, {"f": object()}),  # not JSON
-        lambda: log.add_episode(-1, 0.5, params.INITIAL_MEAN, METRICS),
+        (lambda: log.append(_forged(Rating, 0, 0)), "rating value 0 is out of range"),
+        (lambda: log.append(_forged(Rating, 0, 11)), "rating value 11 is out of range"),
+        (lambda: log.append(_forged(Rating, 0, 7.5)), "rating value 7.5 is invalid"),
+        (lambda: log.append(_forged(Rating, 0, math.nan)), "rating value nan is invalid"),
+        (lambda: log.append(Rating(5, 7)), "episode ids [5] that are not in the log"),
+        (lambda: log.append(Preference(1, 9)), "episode ids [9] that are not in the log"),
+        (lambda: log.append(_forged(Preference, 1, 1)), "cannot be preferred over itself"),
+        (lambda: log.append(_forged(Same, 0, 0)), "cannot be compared with itself"),
+        (lambda: log.append({"kind": "rating", "episode_id": 0, "value": 5}), "is not a feedback record"),
+        (lambda: log.add_episode(0, 0.5, params.INITIAL_MEAN, METRICS), "episode 0 is already in the log"),
+        (lambda: log.add_episode(2, 1.5, params.INITIAL_MEAN, METRICS), "speed = 1.5 m/s is outside"),
+        (lambda: log.add_episode(2, 0.5, params.as_array(d_min=700.0), METRICS), "d_min = 700 mm must be smaller"),
+        (lambda: log.add_episode(2, 0.5, np.ones(3), METRICS), "has 7 values"),
+        (lambda: log.add_episode(2, 0.5, params.INITIAL_MEAN, METRICS, {"f": object()}), "cannot be stored as JSON"),
+        (lambda: log.add_episode(-1, 0.5, params.INITIAL_MEAN, METRICS), "episode_id = -1 is negative"),
     ]
-    for attempt in attempts:
-        with pytest.raises(ValueError):
+    for attempt, words in attempts:
+        with pytest.raises(ValueError, match=re.escape(words)):
             attempt()
         assert path.read_bytes() == before
     assert list(log.feedback) == [Rating(0, 4)] and len(log.episodes) == 2

@@ -27,6 +27,7 @@ A learning session resumes from the log alone: :attr:`FeedbackLog.episodes`, :at
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -346,6 +347,9 @@ class FeedbackLog:
             raise ValueError(
                 f"{record!r} is not a feedback record; expected one of Rating, Preference, Same, Skip"
             )
+        # Its own checks once more (a rating in 1-10, no self-preference), for a record whose fields were set
+        # around them: what the log holds must read back as valid records.
+        record = dataclasses.replace(record)
         self._check_refers_to_logged(record)
         self._write(record_to_dict(record))
         self._feedback.append(record)
