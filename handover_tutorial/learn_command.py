@@ -182,8 +182,11 @@ def main(args: argparse.Namespace) -> int:
                 # A Ctrl-C from a terminal has reached the workers too; a SIGINT or a SIGTERM sent to this process
                 # alone (by a supervisor, `kill -INT` or `kill`) has not, and leaving the pool would wait for their
                 # trials.
-                for child in multiprocessing.active_children():
+                children = multiprocessing.active_children()
+                for child in children:
                     child.terminate()
+                for child in children:  # gone before this process is: none is left to finish its trial
+                    child.join(timeout=10)
                 raise
     except BrokenProcessPool:
         if interrupted.raised:  # the workers' end came from the signal that stopped the run

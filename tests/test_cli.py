@@ -1,5 +1,6 @@
 """The command line as a user meets it: JSON on one line, clear errors without tracebacks, the main job."""
 
+import contextlib
 import json
 import os
 import pathlib
@@ -195,13 +196,29 @@ def test_ctrl_c_in_learn_prints_one_line_from_every_process(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
                             # as from a terminal, also where the tests run as a background job (SIGINT ignored)
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 120
-    while not (out / "feedback_seed0.jsonl.running").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGINT)
-    _, stderr = proc.communicate(timeout=120)
+    with _stopped_at_the_end(proc, group=True):
+        deadline = time.monotonic() + 120
+        while not (out / "feedback_seed0.jsonl.running").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (out / "feedback_seed0.jsonl.running").exists(), "the trials did not start"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "Traceback" not in stderr, stderr
-    assert stderr.strip().splitlines()[-1] == "interrupted"
+    # Besides PyBullet's greeting from each process that loaded it, the one line of the command line.
+    said = [line for line in stderr.strip().splitlines() if not line.startswith("pybullet build time")]
+    assert said == ["interrupted"], stderr
+
+
+@contextlib.contextmanager
+def _stopped_at_the_end(proc, group=False):
+    """Yield ``proc``; whatever the test found, the process (and with ``group`` its process group, the workers)
+    is gone afterwards."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL) if group else proc.kill()
+        proc.communicate()
 
 
 def _learn_in_its_second_trial(out, sigint=None):
@@ -212,11 +229,12 @@ def _learn_in_its_second_trial(out, sigint=None):
     proc = subprocess.Popen([sys.executable, "-m", "handover_tutorial", "learn", "--trials", "2", "--updates", "2",
                              "--first-batch", "4", "--batch", "3", "--samples", "50", "--eval-episodes", "0",
                              "--workers", "1", "--no-progress", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
                             preexec_fn=None if sigint is None else lambda: signal.signal(signal.SIGINT, sigint))
     deadline = time.monotonic() + 300
     while not (out / "feedback_seed1.jsonl.running").exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
+    assert (out / "feedback_seed1.jsonl.running").exists(), "the second trial did not start"
     return proc
 
 
@@ -224,9 +242,9 @@ def test_sigint_to_the_command_line_alone_stops_its_workers_too(tmp_path):
     # `kill -INT <pid>` (a supervisor, a script) reaches the command line but not its workers: the run must stop
     # there all the same, not finish the trials it had started.
     out = tmp_path / "run"
-    proc = _learn_in_its_second_trial(out, sigint=signal.SIG_DFL)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=120)
+    with _stopped_at_the_end(_learn_in_its_second_trial(out, sigint=signal.SIG_DFL), group=True) as proc:
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130 and stderr.strip().splitlines()[-1] == "interrupted", stderr
     assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()
 
@@ -249,16 +267,14 @@ def test_sigterm_to_the_command_line_ends_its_workers_with_it(tmp_path):
     # `kill <pid>` (a scheduler's time limit, a script): left to its default, it ended the command line alone, and
     # its workers finished their trials unseen. Here SIGINT is ignored, as in a job a script starts with `&`.
     out = tmp_path / "run"
-    proc = _learn_in_its_second_trial(out, sigint=signal.SIG_IGN)
-    workers = _simulating_children(proc.pid)
-    assert len(workers) == 1, workers
-    proc.send_signal(signal.SIGTERM)
-    _, stderr = proc.communicate(timeout=120)
+    with _stopped_at_the_end(_learn_in_its_second_trial(out, sigint=signal.SIG_IGN), group=True) as proc:
+        workers = _simulating_children(proc.pid)
+        assert len(workers) == 1, workers
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 143 and stderr.strip().splitlines()[-1] == "terminated", stderr
     assert "Traceback" not in stderr
-    gone = time.monotonic() + 10  # the worker was ended, not left to finish its trial
-    while pathlib.Path(f"/proc/{workers[0]}").exists() and time.monotonic() < gone:
-        time.sleep(0.05)
+    # The command line waited for the worker it ended: the worker was not left to finish its trial.
     assert not pathlib.Path(f"/proc/{workers[0]}").exists()
     assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()
     assert not (out / "summary.json").exists()
@@ -269,11 +285,11 @@ def test_a_killed_worker_ends_learn_with_one_line_that_keeps_the_finished_trials
     # A worker killed from outside (the kernel's out-of-memory killer, say) breaks the pool: one line that says
     # what is kept and how to go on, no traceback, and the trial that had finished stays kept.
     out = tmp_path / "run"
-    proc = _learn_in_its_second_trial(out)
-    workers = _simulating_children(proc.pid)
-    assert len(workers) == 1, workers
-    os.kill(workers[0], signal.SIGKILL)
-    _, stderr = proc.communicate(timeout=120)
+    with _stopped_at_the_end(_learn_in_its_second_trial(out), group=True) as proc:
+        workers = _simulating_children(proc.pid)
+        assert len(workers) == 1, workers
+        os.kill(workers[0], signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 1 and "Traceback" not in stderr, stderr
     last = stderr.strip().splitlines()[-1]
     assert "worker process ended" in last and "--resume" in last, stderr
@@ -281,9 +297,15 @@ def test_a_killed_worker_ends_learn_with_one_line_that_keeps_the_finished_trials
     assert not (out / "summary.json").exists()
 
 
-def test_learn_refuses_bad_numbers():
-    result = run_cli("learn", "--trials", "0")
+# Quick settings and a folder of the test's own: were a check to let a mistake through, the run would be short and
+# would write nowhere near the repository's runs/.
+QUICK = ("--updates", "1", "--first-batch", "3", "--samples", "20", "--eval-episodes", "0", "--no-progress")
+
+
+def test_learn_refuses_bad_numbers(tmp_path):
+    result = run_cli("learn", *QUICK, "--trials", "0", "--out", str(tmp_path / "run"))
     assert result.returncode == 2 and "at least 1" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize(("args", "message"), [
@@ -300,7 +322,8 @@ def test_learn_refuses_bad_numbers():
     (["--samples", "1"], "argument --samples: 1 must be at least 2"),
     (["--out", " "], "argument --out: an empty name; give the folder to write to"),
 ])
-def test_learn_refuses_a_bad_epsilon_or_rater(args, message):
-    result = run_cli("learn", *args)
+def test_learn_refuses_a_bad_epsilon_or_rater(args, message, tmp_path):
+    out = () if "--out" in args else ("--out", str(tmp_path / "run"))
+    result = run_cli("learn", *QUICK, *out, *args)
     assert result.returncode == 2 and message in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr

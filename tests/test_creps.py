@@ -49,8 +49,9 @@ def test_weights_spend_exactly_the_kl_bound(shape, epsilon):
     assert diag.eta > 1e-3  # the η bound is not active, so the KL bound must be
     assert diag.success
     assert diag.kl == pytest.approx(epsilon, rel=0.01)
-    assert diag.kl == pytest.approx(kl_to_uniform(diag.weights))
-    assert 1.0 <= diag.effective_sample_size <= len(s)
+    p = diag.weights  # the KL and the effective sample size from their definitions, not from the package
+    assert diag.kl == pytest.approx(float(np.sum(p * np.log(len(p) * p))), rel=1e-9)
+    assert diag.effective_sample_size == pytest.approx(1.0 / float(np.sum(p**2)), rel=1e-9)
 
 
 def test_weights_keep_the_mean_of_the_context_features():
@@ -99,9 +100,12 @@ def test_huge_epsilon_puts_the_weight_on_the_best_sample():
     assert int(np.argmax(diag.weights)) == int(np.argmax(rewards))
     assert diag.weights.max() > 0.99
     assert diag.effective_sample_size < 1.05
-    # All weight on one sample: the mean jumps there, and Σ is floored instead of collapsing.
+    # All weight on one sample: the mean jumps there, and Σ is floored instead of collapsing: no direction
+    # keeps less than cov_floor (1e-6) of the old policy's variance, and the smallest sits at that floor.
     np.testing.assert_allclose(new.mean(s[np.argmax(rewards)])[0], w[np.argmax(rewards)], atol=1e-2)
-    assert np.all(np.linalg.eigvalsh(new.Sigma) > 0)
+    old_std = np.sqrt(np.diag(_unit_policy().Sigma))
+    scaled = np.linalg.eigvalsh(new.Sigma / np.outer(old_std, old_std))
+    assert scaled.min() == pytest.approx(1e-6, rel=1e-6)
 
 
 def test_tiny_epsilon_keeps_the_weights_nearly_uniform():
@@ -279,3 +283,10 @@ def test_learning_code_needs_no_simulator():
             "'ipywidgets'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_kl_to_uniform_from_its_definition_with_zero_weights():
+    assert kl_to_uniform(np.full(4, 0.25)) == 0.0  # uniform weights spend nothing
+    assert kl_to_uniform(np.array([1.0, 0.0, 0.0, 0.0])) == pytest.approx(np.log(4.0), rel=1e-12)  # 0 log 0 = 0
+    p = np.array([0.5, 0.3, 0.2, 0.0])
+    assert kl_to_uniform(p) == pytest.approx(sum(w * np.log(4 * w) for w in p[:3]), rel=1e-12)

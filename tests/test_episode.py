@@ -83,7 +83,7 @@ def test_a_successful_episode_ends_with_the_person_holding_the_bottle_away_from_
         ({"params": {"stiffness_x": -10.0}}, "-10"),
         ({"params": {"d_min": 400.0, "d_max": 300.0}}, "400"),
         ({"params": {"stiffness_q": 1.0}}, "stiffness_q"),
-        ({"params": np.ones(5)}, "5"),
+        ({"params": np.ones(5)}, r"7 values .*got shape \(5,\)"),
         ({"record_every": 0}, "record_every = 0"),
         ({"contact_stop": -1.0}, "contact_stop = -1"),
         ({"seed": -1}, "seed = -1 must be an integer >= 0"),

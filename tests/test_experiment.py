@@ -71,8 +71,10 @@ def test_trial_writes_a_feedback_log_that_replays_the_trial(tmp_path):
     log = FeedbackLog(tmp_path / "feedback_seed4.jsonl", create=False)
     assert len(log.episodes) == 24 == len(result.episodes)
     assert [e.episode_id for e in log.episodes] == list(range(24))
-    assert len(log.feedback) >= 24  # one answer or more per episode
-    np.testing.assert_allclose(log.episodes[5].omega_array, result.episodes[5]["omega"])
+    assert len(log.feedback) == 24  # the simulated rater answers once per episode
+    for logged, ran in zip(log.episodes, result.episodes, strict=True):
+        np.testing.assert_array_equal(logged.omega_array, ran["omega"])
+        assert [logged.context] == list(ran["context"])
 
 
 def test_experiment_summary_has_the_papers_figures_and_is_json(tmp_path):
@@ -97,7 +99,8 @@ def test_experiment_summary_has_the_papers_figures_and_is_json(tmp_path):
     again = run_experiment(2, 3, seed=10, settings=SHORT, runner=synthetic_handover)
     assert again == summary  # a process pool, a thread pool or none: the same seeds give the same result
     table = format_table(summary)
-    assert "6.8" in table and "stiffness_y" in table and "1.29" in table
+    assert "6.8" in table and "stiffness_y" in table and "1.29" in table  # the paper's column
+    assert f"{summary['initial_reward']:.2f}" in table and f"{summary['final_reward']:.2f}" in table  # ours
 
 
 def test_the_table_shows_every_trial_and_how_far_the_policy_moved():

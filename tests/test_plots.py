@@ -30,7 +30,7 @@ def test_handover_forces_of_a_static_and_a_dynamic_handover():
     assert len(axes) == 4
     force_axis = axes[0]
     peak = max(np.max(line.get_ydata()) for line in force_axis.get_lines())
-    assert abs(peak - episodes["static"].metrics.peak_force) < 0.35 * episodes["static"].metrics.peak_force
+    assert peak == pytest.approx(episodes["static"].metrics.peak_force, rel=1e-9)  # the metric's own force
     assert "static" in force_axis.get_title() and "dynamic" in axes[1].get_title()
     # The time axis is the time from contact: the force is still below the contact threshold before 0 s.
     times = force_axis.get_lines()[-1].get_xdata()
