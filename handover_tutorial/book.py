@@ -23,7 +23,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from handover_tutorial.files import file_in_the_way
+from handover_tutorial.files import file_in_the_way, write_whole
 
 #: Environment variables that pin numpy's BLAS (and OpenMP) to one thread in the kernel.
 ONE_THREAD = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
@@ -133,7 +133,7 @@ def write_index(outdir: Path, chapters: Sequence[ExecutedChapter]) -> Path:
         + "\n</ol></body></html>\n"
     )
     index = outdir / "index.html"
-    index.write_text(page, encoding="utf-8")
+    write_whole(index, lambda part: part.write_text(page, encoding="utf-8"))
     return index
 
 
@@ -165,7 +165,9 @@ def build(
     for chapter in chapters:
         nbformat.write(chapter.notebook, outdir / f"{chapter.name}.ipynb")
         if html_pages:
-            (outdir / f"{chapter.name}.html").write_text(render_html(chapter.notebook), encoding="utf-8")
+            page = render_html(chapter.notebook)
+            write_whole(outdir / f"{chapter.name}.html",
+                        lambda part, page=page: part.write_text(page, encoding="utf-8"))
     if html_pages:
         write_index(outdir, chapters)
     return chapters

@@ -60,7 +60,7 @@ def test_wrench_check_rejects_swapped_gains():
     def wrong(error, error_rate, stiffness, damping):
         return stiffness @ np.asarray(error_rate) + damping @ np.asarray(error)
 
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match=r"at rest \(only the spring acts\)"):
         ch02.check_impedance_wrench(wrong)
 
 
@@ -141,7 +141,7 @@ def test_finger_check_rejects_a_sign_error():
     def wrong(load, slope, f_min):
         return np.clip(f_min - slope * np.asarray(load, dtype=float), grip.F_OPEN, grip.F_CLOSED)
 
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match="got 110, expected 190"):
         ch03.check_finger_position(wrong)
 
 
@@ -168,7 +168,7 @@ def test_threshold_check_rejects_a_forgotten_pivot():
     def wrong(slope, weight, f_min, pivot_load):
         return _package_threshold(slope, weight, f_min, 0.0)
 
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match=r"the calibrated law.*got 6, expected 24"):
         ch03.check_release_threshold(wrong)
 
 
@@ -178,7 +178,7 @@ def test_threshold_check_rejects_a_negative_force():
             return math.inf
         return weight - pivot_load - (grip.F_CLOSED - f_min) / slope  # no max(0, ...)
 
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match=r"unsaturated from the start.*got -190, expected 0"):
         ch03.check_release_threshold(wrong)
 
 
@@ -212,7 +212,7 @@ def test_calibrate_check_rejects_a_pivot_from_the_wrong_statement_sign():
 
 
 def test_calibrate_check_rejects_a_single_value():
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match="should return 2 values, got a float"):
         ch03.check_calibrate(lambda weight, statements: _package_calibrate(weight, statements)[0])
 
 

@@ -463,3 +463,20 @@ def test_the_person_kind_reaches_the_summary_and_the_table():
         run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, person="tall")
     with pytest.raises(ValueError, match="another runner brings its own"):
         run_experiment(1, 2, settings=SHORT, runner=synthetic_handover, person="average")
+
+
+def test_example_handovers_run_the_initial_and_the_learned_mean_at_two_speeds():
+    # A learned policy whose mean leaves the safe range at 0.9 m/s: the example runs it clipped, as a sample is.
+    learned_a = P.as_array(finger_slope=1.0, d_max=700.0)
+    learned_A = P.as_array(stiffness_rot=0.0, stiffness_x=0.0, stiffness_y=0.0, stiffness_z=0.0, finger_slope=0.0,
+                           d_min=0.0, d_max=200.0)
+    summary = {"learned_mean": learned_a.tolist(), "learned_A": learned_A.tolist(), "settings": {"person": "average"}}
+    examples = experiment.example_handovers(summary)
+    assert list(examples) == ["initial, static", "learned, static", "initial, dynamic", "learned, dynamic"]
+    for label, episode in examples.items():
+        speed = 0.15 if "static" in label else 0.9
+        assert episode.speed == speed
+        wanted = P.INITIAL_MEAN if label.startswith("initial") else P.clip_to_bounds(learned_a + learned_A * speed)
+        np.testing.assert_allclose(P.as_array(episode.params), wanted)
+    assert examples["learned, dynamic"].params["d_max"] == P.UPPER[P.NAMES.index("d_max")]  # 880 mm before clipping
+    assert examples["learned, static"].params["finger_slope"] == 1.0

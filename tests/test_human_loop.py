@@ -163,8 +163,11 @@ def test_the_session_finishes_and_refuses_more_answers(tmp_path):
 def test_bad_answers_raise_and_log_nothing(tmp_path):
     session = make(tmp_path)
     before = session.log.path.read_bytes()
-    for kwargs in ({"rating": 0}, {"rating": 7.5}, {"preference": "better"}, {}):
-        with pytest.raises(ValueError):
+    for kwargs, words in (({"rating": 0}, "rating value 0 is out of range"),
+                          ({"rating": 7.5}, "rating value 7.5 is invalid"),
+                          ({"preference": "better"}, "the first episode has nothing to compare with"),
+                          ({}, "no answer for episode 0")):
+        with pytest.raises(ValueError, match=re.escape(words)):
             session.answer(**kwargs)
     assert session.log.path.read_bytes() == before
     assert session.current.episode_id == 0
@@ -323,3 +326,13 @@ def test_answers_written_behind_the_sessions_back_stop_it(tmp_path):
         session.answer(rating=5)
     resumed = make(tmp_path)
     assert resumed.current.episode_id == 2 and FeedbackLog(resumed.log.path).feedback[-1] == Rating(1, 5)
+
+
+def test_chapter_9_settings_are_short_under_test_mode_only(monkeypatch):
+    import handover_tutorial.human_loop as human_loop
+
+    monkeypatch.setattr(human_loop, "TEST_MODE", False)
+    assert human_loop.default_settings() == human_loop.HUMAN_SETTINGS
+    monkeypatch.setattr(human_loop, "TEST_MODE", True)
+    assert human_loop.default_settings() == human_loop.TEST_SETTINGS
+    assert human_loop.TEST_SETTINGS.total_episodes < human_loop.HUMAN_SETTINGS.total_episodes

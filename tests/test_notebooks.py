@@ -201,3 +201,22 @@ def test_the_book_names_a_file_in_the_way_before_any_chapter_runs(tmp_path):
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert f"cannot be a folder: '{tmp_path / 'taken'}' is a file" in result.stderr
     assert (tmp_path / "taken").read_text() == "not a folder"
+
+
+def test_the_book_renders_a_chapter_and_an_index_that_marks_a_failure(tmp_path):
+    import nbformat
+
+    from handover_tutorial.book import ExecutedChapter, render_html, write_index
+
+    notebook = nbformat.v4.new_notebook(cells=[
+        nbformat.v4.new_markdown_cell("# A chapter about springs"),
+        nbformat.v4.new_code_cell("print(6 * 7)", outputs=[nbformat.v4.new_output("stream", text="42\n")]),
+    ])
+    page = render_html(notebook)
+    assert "A chapter about springs" in page and "42" in page and page.lstrip().lower().startswith("<!doctype html")
+    index = write_index(tmp_path, [ExecutedChapter("01_springs", notebook, None),
+                                   ExecutedChapter("02_<dampers>", notebook, "a cell failed")])
+    text = index.read_text()
+    assert '<a href="01_springs.html">01_springs</a></li>' in text
+    assert '<a href="02_&lt;dampers&gt;.html">02_&lt;dampers&gt;</a> <strong>(failed' in text
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["index.html"]

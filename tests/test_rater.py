@@ -1,6 +1,7 @@
 """The simulated rater: its hidden quality follows what the paper reports, and its answers are noisy but fair."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -126,9 +127,12 @@ def test_a_success_with_a_missing_number_is_rejected(key, value):
 
 
 def test_bad_rater_settings_are_rejected():
-    for kwargs in ({"sigma_rating": -1.0}, {"sigma_preference": 0.0}, {"absolute_low": 9.0, "absolute_high": 8.0},
-                   {"p_absolute_mid": 1.5}, {"same_threshold": math.nan}):
-        with pytest.raises(ValueError):
+    for kwargs, words in (({"sigma_rating": -1.0}, "sigma_rating = -1.0 must be a finite number >= 0"),
+                          ({"sigma_preference": 0.0}, "sigma_preference = 0 is not allowed"),
+                          ({"absolute_low": 9.0, "absolute_high": 8.0}, "need 1 <= absolute_low <= absolute_high"),
+                          ({"p_absolute_mid": 1.5}, "p_absolute_mid = 1.5 is a probability in [0, 1]"),
+                          ({"same_threshold": math.nan}, "same_threshold = nan must be a finite number")):
+        with pytest.raises(ValueError, match=re.escape(words)):
             SimulatedRater(0, **kwargs)
     with pytest.raises(ValueError, match="quality_drop"):
         RaterTaste(quality_drop=0.0)
