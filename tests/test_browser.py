@@ -44,6 +44,7 @@ def wait_for(predicate, timeout: float, what: str):
 
 @pytest.fixture
 def lab(tmp_path):
+    require_chromium()  # skip (or, under CI, fail) before a JupyterLab is started for nothing
     work = tmp_path / "chapter"
     work.mkdir()
     shutil.copy(CHAPTER, work / CHAPTER.name)
