@@ -127,9 +127,14 @@ class HumanLoopSession:
         if not isinstance(self.settings, LoopSettings):
             raise ValueError(f"settings = {self.settings!r} must be a LoopSettings")
         self.seed = int(seed)
+        # Checked before the log is opened: a mistake here must not leave a new log behind.
+        for name, value in (("runner", runner), ("renderer", renderer)):
+            if value is not None and not callable(value):
+                raise ValueError(f"{name} = {value!r} must be a function (or None for the package's own)")
+        if not isinstance(render, bool | np.bool_):
+            raise ValueError(f"render = {render!r} must be True or False")
         self.runner = runner or _default_runner
         self.render = bool(render)
-        # Checked before the log is opened: a mistake here must not leave a new log behind.
         self.frame_size = _frame_size(frame_size) if frame_size is not None else (
             (160, 120) if TEST_MODE else (320, 240))
         self.fps = check_fps(fps) if fps is not None else (8.0 if TEST_MODE else 15.0)

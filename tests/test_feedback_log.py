@@ -259,3 +259,19 @@ def test_a_path_that_is_a_folder_or_under_a_file_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="afile is a file, not a folder"):
         FeedbackLog(tmp_path / "afile" / "log.jsonl")
     assert (tmp_path / "afile").read_text() == "x"
+
+
+@pytest.mark.parametrize("content", [b"my notes", b"[1, 2, 3]", b"first line\nsecond line"])
+def test_a_file_that_is_not_a_log_is_refused_and_left_as_it_is(tmp_path, content):
+    path = tmp_path / "notes.txt"
+    path.write_bytes(content)
+    with pytest.raises(ValueError, match="not a feedback log|is corrupt"):
+        FeedbackLog(path)
+    assert path.read_bytes() == content
+
+
+def test_a_log_whose_first_write_was_torn_opens_empty(tmp_path):
+    path = tmp_path / "log.jsonl"
+    path.write_bytes(b'{"kind": "header", "format": "handover')  # the kernel died while writing the header
+    log = FeedbackLog(path)
+    assert log.recovered_torn_line and path.read_bytes() == b"" and len(log.episodes) == 0

@@ -414,3 +414,14 @@ def test_fit_takes_a_seed_for_its_restarts(seed):
     # None would draw the restarts from the operating system's entropy: another fit on every run.
     with pytest.raises(ValueError, match=r"seed = .* must be an integer >= 0"):
         LatentRewardGP().fit(np.zeros((3, 2)), None, (np.array([0]), np.array([5.0])), seed=seed)
+
+
+def test_a_failed_fit_leaves_the_fitted_model_as_it_was():
+    rng, X, K = _problem(E=10, seed=4)
+    gp = LatentRewardGP().fit(X, _chain_preferences(rng.normal(size=10), rng), None, optimize=False)
+    Xq = rng.random((5, 2))
+    mean, var = gp.predict(Xq)
+    with pytest.raises(ValueError, match="index 12"):
+        gp.fit(X, np.array([[12, 0]]), None, optimize=False)
+    np.testing.assert_array_equal(gp.predict(Xq)[0], mean)
+    np.testing.assert_array_equal(gp.predict(Xq)[1], var)

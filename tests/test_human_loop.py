@@ -336,3 +336,12 @@ def test_chapter_9_settings_are_short_under_test_mode_only(monkeypatch):
     monkeypatch.setattr(human_loop, "TEST_MODE", True)
     assert human_loop.default_settings() == human_loop.TEST_SETTINGS
     assert human_loop.TEST_SETTINGS.total_episodes < human_loop.HUMAN_SETTINGS.total_episodes
+
+
+def test_a_runner_that_is_not_a_function_is_refused_before_the_log_exists(tmp_path):
+    for kwargs, words in (({"runner": 5}, "runner = 5 must be a function"),
+                          ({"renderer": "tiny"}, "renderer = 'tiny' must be a function"),
+                          ({"render": "no"}, "render = 'no' must be True or False")):
+        with pytest.raises(ValueError, match=re.escape(words)):
+            make(tmp_path, name="fresh.jsonl", **kwargs)
+        assert not (tmp_path / "fresh.jsonl").exists()

@@ -1,5 +1,6 @@
 """The learning loop of the paper's Table 1 on a toy contextual problem, without a simulator."""
 
+import re
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
@@ -10,7 +11,7 @@ from threadpoolctl import threadpool_limits
 
 from handover_tutorial.feedback.records import Preference, Rating
 from handover_tutorial.learn.gp import LatentRewardGP
-from handover_tutorial.learn.loop import LearningLoop, LoopSettings, episode_seeds, run_trial, run_trials
+from handover_tutorial.learn.loop import LearningLoop, LoopSettings, Proposal, episode_seeds, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
 # A hidden optimum that moves with the context, like the handover's parameters move with hand speed.
@@ -190,3 +191,41 @@ def test_implied_preferences_reach_the_gp_only_when_asked():
         assert predicted[0] > predicted[2] > predicted[1]  # the ratings' order, either way
     # Ratings only: no preference. Implied: 9 over 2 and 8 over 2; 9 and 8 are not more than a point apart.
     assert seen == [[], [(0, 1), (2, 1)]]
+
+
+@pytest.mark.parametrize(("kwargs", "words"), [
+    ({"gp_restarts": 0}, "gp_restarts = 0 must be a positive integer"),
+    ({"gp_restarts": 1.5}, "gp_restarts = 1.5 must be a positive integer"),
+    ({"n_updates": True}, "n_updates = True must be a positive integer"),
+    ({"reward_mean": float("nan")}, "reward_mean = nan must be a finite number"),
+    ({"reward_mean": "five"}, "reward_mean = 'five' must be a finite number"),
+    ({"context_high": float("inf")}, "context_high = inf must be a finite number"),
+    ({"optimize_hyperparameters": "no"}, "optimize_hyperparameters = 'no' must be True or False"),
+])
+def test_settings_that_would_fail_at_the_first_update_are_refused_at_once(kwargs, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        LoopSettings(**kwargs)
+
+
+def test_a_refused_episode_or_answer_leaves_the_loop_as_it_was():
+    loop = LearningLoop(toy_policy(), SETTINGS, seed=3)
+    proposal = loop.propose()
+    with pytest.raises(ValueError, match="true_quality = 'good' must be a finite number"):
+        loop.record_episode(proposal, true_quality="good")
+    with pytest.raises(ValueError, match=r"parameters ω must have shape \(2,\)"):
+        loop.record_episode(Proposal(proposal.episode_id, proposal.context, np.ones(3)))
+    assert loop.n_episodes == 0 and loop.propose() is proposal  # still pending, nothing kept
+    assert loop.record_episode(proposal, true_quality=7.0) == 0 and loop.n_episodes == 1
+    # A list with one wrong record keeps none of it; a bare record is named as such.
+    with pytest.raises(ValueError, match="feedback refers to episode 5"):
+        loop.add_feedback([Rating(0, 7), Rating(5, 3)])
+    with pytest.raises(ValueError, match="is one record; give a list of them"):
+        loop.add_feedback(Rating(0, 7))
+    assert loop.records == []
+    loop.add_feedback([Rating(0, 7)])
+    assert loop.records == [Rating(0, 7)]
+    # Restoring an episode with bad numbers keeps the proposal it would have replaced.
+    drawn = loop.propose()
+    with pytest.raises(ValueError, match="omega = .* contains NaN"):
+        loop.restore_episode(drawn.context, [0.5, float("nan")])
+    assert loop.n_episodes == 1 and loop.propose() is drawn

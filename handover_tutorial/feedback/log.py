@@ -235,6 +235,12 @@ class FeedbackLog:
                     f"{self.path}: line {number} is corrupt ({exc}); the log was left as it is"
                 ) from None
         if tail and torn:
+            # Only what this log writes is cut: the start of one JSON object. Anything else means the file is
+            # not a feedback log (notes, a list, another program's file), and it is left as it is.
+            if not tail.lstrip().startswith(b"{"):
+                shown = tail[:40].decode("utf-8", "replace")
+                raise ValueError(f"{self.path} is not a feedback log: its last line {shown!r} is not an entry "
+                                 "(nor the start of one); the file was left as it is")
             self.recovered_torn_line = True
             self.torn_bytes = tail
 

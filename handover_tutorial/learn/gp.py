@@ -115,7 +115,17 @@ class LatentRewardGP:
         hyperparameters by maximising the Laplace evidence (L-BFGS-B in log space) before the final MAP;
         n_restarts: starts of the optimiser (the current hyperparameters, then log-uniform draws in the bounds
         from a numpy Generator seeded with ``seed``); bounds: overrides of :data:`DEFAULT_BOUNDS` by name.
+        A fit that fails (bad input, an interrupted optimiser) leaves the model as it was before the call.
         """
+        before = dict(self.__dict__)
+        try:
+            return self._fit(X, preferences, ratings, optimize, n_restarts, seed, bounds)
+        except BaseException:
+            self.__dict__.clear()
+            self.__dict__.update(before)
+            raise
+
+    def _fit(self, X, preferences, ratings, optimize, n_restarts, seed, bounds) -> LatentRewardGP:
         seed = validate_seed(seed)
         X = np.asarray(X, dtype=float)
         self._X = None

@@ -36,7 +36,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from handover_tutorial import params
-from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, to_gp_data
+from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, is_record, to_gp_data
 from handover_tutorial.learn.creps import creps_update
 from handover_tutorial.learn.gp import RATING_SCALE_MIDDLE, LatentRewardGP
 from handover_tutorial.learn.policy import LinearGaussianPolicy
@@ -72,17 +72,23 @@ class LoopSettings:
     artificial_rewards: str = "mean"
 
     def __post_init__(self):
-        for name in ("n_updates", "first_batch", "batch", "n_artificial"):
+        # Checked here, before any episode runs: a bad value found at the first update would cost a batch.
+        for name in ("n_updates", "first_batch", "batch", "n_artificial", "gp_restarts"):
             value = getattr(self, name)
-            if not isinstance(value, int | np.integer) or value < 1:
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} = {value!r} must be a positive integer")
+        for name in ("epsilon", "context_low", "context_high", "reward_mean"):
+            value = getattr(self, name)
+            if params.as_real(value) is None or not np.isfinite(params.as_real(value)):
+                raise ValueError(f"{name} = {value!r} must be a finite number")
+        for name in ("optimize_hyperparameters", "implied_preferences"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ValueError(f"{name} = {getattr(self, name)!r} must be True or False")
         if self.n_artificial < 2:
             raise ValueError(f"n_artificial = {self.n_artificial!r} must be at least 2: C-REPS weighs samples "
                              "against each other")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise ValueError(f"epsilon = {self.epsilon!r} must be a positive number")
-        if not isinstance(self.implied_preferences, bool | np.bool_):
-            raise ValueError(f"implied_preferences = {self.implied_preferences!r} must be True or False")
         if self.artificial_rewards not in ARTIFICIAL_REWARDS:
             raise ValueError(f"artificial_rewards = {self.artificial_rewards!r} is not one of "
                              f"{', '.join(ARTIFICIAL_REWARDS)}")
@@ -229,24 +235,46 @@ class LearningLoop:
 
     def record_episode(self, proposal: Proposal, true_quality: float | None = None) -> int:
         """The proposed episode has been run; returns its id (feedback then refers to it)."""
+        if not isinstance(proposal, Proposal):
+            raise ValueError(f"proposal = {proposal!r} must be the Proposal that propose() returned")
         if self._pending is None or proposal.episode_id != self._pending.episode_id:
             raise ValueError(f"episode {proposal.episode_id} is not the pending proposal")
-        self.contexts.append(np.asarray(proposal.context, dtype=float))
-        self.omegas.append(np.asarray(proposal.omega, dtype=float))
-        self.true_qualities.append(None if true_quality is None else float(true_quality))
+        # Everything is checked before anything is kept, so that a mistake leaves the loop as it was.
+        context = _finite_vector(proposal.context, self.policy.dim_context, "the episode's context")
+        omega = _finite_vector(proposal.omega, self.policy.dim_omega, "the episode's parameters ω")
+        if true_quality is not None:
+            number = params.as_real(true_quality)
+            if number is None or not np.isfinite(number):
+                raise ValueError(f"true_quality = {true_quality!r} must be a finite number (or None: unknown)")
+            true_quality = number
+        self.contexts.append(context)
+        self.omegas.append(omega)
+        self.true_qualities.append(true_quality)
         self._pending = None
         return proposal.episode_id
 
     def restore_episode(self, context: Sequence[float], omega: Sequence[float], true_quality=None) -> int:
         """Re-add an episode read back from a feedback log (resuming a session). Keeps the random stream in
         step by drawing the proposal it replaces."""
-        proposal = self.propose()
-        proposal = Proposal(proposal.episode_id, np.asarray(context, float), np.asarray(omega, float))
-        self._pending = proposal
-        return self.record_episode(proposal, true_quality)
+        drawn = self.propose()
+        restored = Proposal(drawn.episode_id, _finite_vector(context, self.policy.dim_context, "context"),
+                            _finite_vector(omega, self.policy.dim_omega, "omega"))
+        self._pending = restored
+        try:
+            return self.record_episode(restored, true_quality)
+        except ValueError:
+            self._pending = drawn  # as it was: the proposal drawn stays pending
+            raise
 
     def add_feedback(self, records: Iterable[Rating | Preference | Same | Skip]) -> None:
-        """Feedback about episodes already recorded (ratings, preferences, "about the same", skips)."""
+        """Feedback about episodes already recorded (ratings, preferences, "about the same", skips): a list of
+        records, all kept or, when one is wrong, none (ValueError naming it)."""
+        if is_record(records):
+            raise ValueError(f"records = {records!r} is one record; give a list of them, e.g. [record]")
+        try:
+            records = list(records)
+        except TypeError:
+            raise ValueError(f"records = {records!r} must be a list of feedback records") from None
         for record in records:
             ids = _ids_of(record)
             for episode_id in ids:
@@ -254,7 +282,7 @@ class LearningLoop:
                     raise ValueError(
                         f"feedback refers to episode {episode_id}, but episodes 0..{self.n_episodes - 1} exist"
                     )
-            self.records.append(record)
+        self.records.extend(records)
 
     # -- the GP and the update -----------------------------------------------------------------------------------
     def inputs(self) -> np.ndarray:
@@ -332,6 +360,19 @@ class LearningLoop:
 
 def _json_ready(values: dict) -> dict:
     return {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray | np.generic) else v) for k, v in values.items()}
+
+
+def _finite_vector(values, n: int, what: str) -> np.ndarray:
+    """``values`` as a float array (n,) of finite numbers, else ValueError naming ``what``."""
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} = {values!r} must be {n} numbers") from None
+    if arr.shape != (n,):
+        raise ValueError(f"{what} must have shape ({n},); got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} = {arr} contains NaN or infinite values")
+    return arr
 
 
 def _ids_of(record) -> tuple[int, ...]:
