@@ -101,9 +101,9 @@ def evaluation_speeds(n_episodes: int) -> np.ndarray:
     Spread evenly rather than drawn, so that the speed, which alone moves the quality by about 3 points, adds
     no sampling noise to the mean.
     """
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int | np.integer) or n_episodes < 1:
+        raise ValueError(f"n_episodes = {n_episodes!r} must be a whole number of episodes, at least 1")
     n = int(n_episodes)
-    if n < 1:
-        raise ValueError(f"n_episodes = {n_episodes!r} must be at least 1")
     low, high = LoopSettings.context_low, LoopSettings.context_high
     return low + (high - low) * (np.arange(n) + 0.5) / n
 
@@ -385,6 +385,8 @@ def run_experiment(
         runner = partial(simulate, person=person)
     settings = replace(settings or LoopSettings(), n_updates=n_updates)
     record = made_with(settings, rater, person, evaluation_episodes, initial_std)
+    if not isinstance(resume, bool | np.bool_):
+        raise ValueError(f"resume = {resume!r} must be True or False")
     if resume and out_dir is None:
         raise ValueError("resume = True needs out_dir, the folder of the earlier run")
     seeds = [seed + k for k in range(n_trials)]

@@ -30,6 +30,8 @@ def confidence_band(curves: np.ndarray, level: float = 0.95) -> tuple[np.ndarray
     curves: (n_trials, n_points). Returns (mean, low, high), each (n_points,); with one trial the band is empty
     (low = high = mean), since a single trial says nothing about the spread.
     """
+    if P.as_real(level) is None or not 0.0 < P.as_real(level) < 1.0:
+        raise ValueError(f"level = {level!r} must be a probability in (0, 1), e.g. 0.95 for a 95% band")
     curves = np.asarray(curves, dtype=float)
     if curves.ndim != 2 or curves.shape[0] < 1:
         raise ValueError(f"curves must be (n_trials, n_points) with at least one trial; got {curves.shape}")

@@ -290,3 +290,16 @@ def test_kl_to_uniform_from_its_definition_with_zero_weights():
     assert kl_to_uniform(np.array([1.0, 0.0, 0.0, 0.0])) == pytest.approx(np.log(4.0), rel=1e-12)  # 0 log 0 = 0
     p = np.array([0.5, 0.3, 0.2, 0.0])
     assert kl_to_uniform(p) == pytest.approx(sum(w * np.log(4 * w) for w in p[:3]), rel=1e-12)
+
+
+def test_the_dual_and_the_weighted_fit_refuse_what_they_cannot_mean():
+    s, w, rewards = _samples("quadratic", q=50, seed=5)
+    phi = linear_features(s[:, None])
+    with pytest.raises(ValueError, match="eta = 0.0 and epsilon = 0.75 must both be finite and > 0"):
+        creps_dual(0.0, np.zeros(2), rewards, phi, 0.75)
+    with pytest.raises(ValueError, match=r"theta \(k,\); got shapes \(50,\), \(50, 2\) and \(3,\)"):
+        creps_dual(1.0, np.zeros(3), rewards, phi, 0.75)
+    with pytest.raises(ValueError, match="weights must be finite, nonnegative and sum to one"):
+        weighted_ml(s[:, None], w, np.ones(50))  # not normalised: Σ would come out 50 times too large
+    with pytest.raises(ValueError, match=r"weights \(Q,\) for the same Q"):
+        weighted_ml(s, w, np.full(50, 0.02))  # contexts (Q,) instead of (Q, 1)

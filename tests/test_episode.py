@@ -207,3 +207,15 @@ def test_the_average_person_is_the_middle_of_the_people_the_seeds_draw():
         values = np.array([getattr(p, field.name) for p in people])
         standard_error = values.std() / np.sqrt(len(values))
         assert abs(values.mean() - getattr(average, field.name)) < 4 * standard_error, field.name
+
+
+@pytest.mark.parametrize(("field", "value", "words"), [
+    ("grip_force", math.nan, "Person.grip_force = nan must be a finite number"),
+    ("arm_stiffness", -400.0, "Person.arm_stiffness = -400.0 N/m must be > 0"),
+    ("close_time", 0.0, "Person.close_time = 0.0 s must be > 0"),
+    ("start_delay", -0.1, "Person.start_delay = -0.1 s must be >= 0"),
+    ("height_offset", "high", "Person.height_offset = 'high' must be a finite number"),
+])
+def test_a_person_of_ones_own_making_is_checked(field, value, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        dataclasses.replace(Person.average(), **{field: value})

@@ -480,3 +480,13 @@ def test_example_handovers_run_the_initial_and_the_learned_mean_at_two_speeds():
         np.testing.assert_allclose(P.as_array(episode.params), wanted)
     assert examples["learned, dynamic"].params["d_max"] == P.UPPER[P.NAMES.index("d_max")]  # 880 mm before clipping
     assert examples["learned, static"].params["finger_slope"] == 1.0
+
+
+def test_an_evaluation_size_or_a_resume_switch_that_is_not_what_it_seems_is_refused(tmp_path):
+    policy = LinearGaussianPolicy.initial()
+    for n in (2.5, "3", True, 0):
+        with pytest.raises(ValueError, match=re.escape(f"n_episodes = {n!r} must be a whole number of episodes")):
+            experiment.evaluate_policy(policy, n, runner=synthetic_handover)
+    with pytest.raises(ValueError, match="resume = 'no' must be True or False"):
+        run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path), resume="no")
+    assert list(tmp_path.iterdir()) == []

@@ -501,3 +501,11 @@ def test_refreshing_less_often_changes_nothing_when_the_arm_does_not_change():
         sometimes.torques(*state[:7], None, *state[8:])
     sometimes.torques(*state[:6], 2.0 * jacobian, *state[7:])
     assert not np.allclose(sometimes.last_damping, damping)
+
+
+def test_impedance_wrench_refuses_gains_given_as_vectors_and_errors_of_the_wrong_shape():
+    stiffness = imp.stiffness_matrix(*PAPER_P)
+    with pytest.raises(ValueError, match=r"must be \(6, 6\) matrices .*got shapes \(6,\) and \(6, 6\)"):
+        imp.impedance_wrench(np.ones(6), np.zeros(6), np.diag(stiffness), np.eye(6))  # the gains, not P
+    with pytest.raises(ValueError, match=r"error must have 6 values; got shape \(6, 1\)"):
+        imp.impedance_wrench(np.ones((6, 1)), np.zeros(6), stiffness, np.eye(6))

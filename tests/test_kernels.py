@@ -62,3 +62,12 @@ def test_gradients_match_finite_differences_in_log_space():
 def test_bad_input_names_the_problem(args, match):
     with pytest.raises(ValueError, match=match):
         se_ard(*args)
+
+
+def test_a_one_dimensional_array_of_inputs_is_refused_as_ambiguous():
+    x = np.linspace(0.0, 1.0, 4)
+    with pytest.raises(ValueError, match=r"X1 must be \(n, d\).*x\[:, None\]"):
+        se_ard(x, x, 0.3, 1.0)
+    assert se_ard(x[:, None], x[:, None], 0.3, 1.0).shape == (4, 4)
+    with pytest.raises(ValueError, match="signal_var = 'big' must be finite and > 0"):
+        se_ard(x[:, None], x[:, None], 0.3, "big")

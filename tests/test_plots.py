@@ -113,3 +113,8 @@ def test_policy_parameters_draws_the_means_against_speed_and_each_safe_range():
     legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "safe range (samples clipped to it)" in legend
     plt.close(fig)
+
+
+def test_a_confidence_level_in_percent_is_refused():
+    with pytest.raises(ValueError, match=r"level = 95 must be a probability in \(0, 1\)"):
+        plots.confidence_band(np.ones((3, 4)), level=95)

@@ -115,3 +115,12 @@ def test_implied_preferences_only_for_ratings_more_than_one_point_apart():
 
 def test_implied_preferences_ignore_two_ratings_of_one_episode():
     assert implied_preferences_from_ratings([Rating(1, 2), Rating(1, 9)]) == []
+
+
+def test_gp_data_refuses_a_bare_record_and_a_switch_given_as_text():
+    with pytest.raises(ValueError, match="must be a list of feedback records"):
+        to_gp_data(Rating(0, 5), [0])
+    with pytest.raises(ValueError, match="implied_preferences = 'no' must be True or False"):
+        to_gp_data([Rating(0, 5)], [0], implied_preferences="no")
+    with pytest.raises(ValueError, match="episode_ids = 3 must be a list of episode ids"):
+        to_gp_data([Rating(0, 5)], 3)

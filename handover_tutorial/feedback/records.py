@@ -194,7 +194,14 @@ def to_gp_data(
     ``(rating_indices (M,) int, rating_values (M,) float)`` on the paper's 1-10 scale.
     Unknown ids raise ValueError naming them.
     """
-    ids = [_episode_id("episode_ids entry", i) for i in episode_ids]
+    if not isinstance(implied_preferences, bool | np.bool_):
+        raise ValueError(f"implied_preferences = {implied_preferences!r} must be True or False")
+    if is_record(records) or records is None:
+        raise ValueError(f"records = {records!r} must be a list of feedback records")
+    try:
+        ids = [_episode_id("episode_ids entry", i) for i in episode_ids]
+    except TypeError:
+        raise ValueError(f"episode_ids = {episode_ids!r} must be a list of episode ids, one per GP input row") from None
     row = {episode_id: i for i, episode_id in enumerate(ids)}
     if len(row) != len(ids):
         duplicates = sorted({i for i in ids if ids.count(i) > 1})

@@ -28,6 +28,7 @@ Choices made here:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -96,6 +97,12 @@ def creps_dual(eta: float, theta: np.ndarray, rewards: np.ndarray, features: np.
     Returns (g, ∂g/∂η, ∂g/∂θ (k,)). ∂g/∂η = ε − KL(p || uniform) and ∂g/∂θ = φ̄ − Σ p_j φ_j, so at the minimum
     the weights spend exactly ε of relative entropy and keep the context features' mean.
     """
+    if not (math.isfinite(eta) and eta > 0 and math.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"eta = {eta!r} and epsilon = {epsilon!r} must both be finite and > 0")
+    if np.ndim(rewards) != 1 or np.ndim(features) != 2 or np.shape(theta) != (np.shape(features)[1],) \
+            or len(rewards) != len(features):
+        raise ValueError(f"need rewards (Q,), features (Q, k) and theta (k,); got shapes {np.shape(rewards)}, "
+                         f"{np.shape(features)} and {np.shape(theta)}")
     z = (rewards - features @ theta) / eta
     z_max = float(np.max(z))
     exp_z = np.exp(z - z_max)
@@ -156,7 +163,14 @@ def weighted_ml(contexts: np.ndarray, omegas: np.ndarray, weights: np.ndarray, r
     weighted residual covariance Σ (d_ω, d_ω) with the 1 / (1 − Σ p²) correction (not floored: it may be
     singular).
     """
+    contexts, omegas = np.asarray(contexts, dtype=float), np.asarray(omegas, dtype=float)
     p = np.asarray(weights, dtype=float)
+    if contexts.ndim != 2 or omegas.ndim != 2 or p.shape != (len(contexts),) or len(omegas) != len(contexts):
+        raise ValueError(f"need contexts (Q, d_s), omegas (Q, d_ω) and weights (Q,) for the same Q; got shapes "
+                         f"{contexts.shape}, {omegas.shape} and {p.shape}")
+    if not (np.all(np.isfinite(p)) and np.all(p >= 0) and abs(float(p.sum()) - 1.0) < 1e-6):
+        raise ValueError("weights must be finite, nonnegative and sum to one (sample_weights gives them); got sum "
+                         f"{float(p.sum())!r} and smallest {float(p.min()) if p.size else None!r}")
     s_bar = p @ contexts
     omega_bar = p @ omegas
     ds = contexts - s_bar

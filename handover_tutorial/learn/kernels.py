@@ -11,11 +11,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from handover_tutorial.params import as_real
+
 
 def _check(X1: np.ndarray, X2: np.ndarray, lengthscales, signal_var) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    X1 = np.atleast_2d(np.asarray(X1, dtype=float))
-    X2 = np.atleast_2d(np.asarray(X2, dtype=float))
-    if X1.ndim != 2 or X2.ndim != 2 or X1.shape[1] != X2.shape[1]:
+    X1 = np.asarray(X1, dtype=float)
+    X2 = np.asarray(X2, dtype=float)
+    for name, X in (("X1", X1), ("X2", X2)):
+        if X.ndim != 2:  # a 1-D array would be ambiguous: n points on a line, or one point in n dimensions
+            raise ValueError(f"{name} must be (n, d), n points of d inputs; got shape {X.shape} (for n points "
+                             "of one input write x[:, None], for one point of d inputs x[None, :])")
+    if X1.shape[1] != X2.shape[1]:
         raise ValueError(f"inputs must be (n, d) and (m, d) with the same d; got shapes {X1.shape} and {X2.shape}")
     d = X1.shape[1]
     ell = np.asarray(lengthscales, dtype=float)
@@ -26,8 +32,9 @@ def _check(X1: np.ndarray, X2: np.ndarray, lengthscales, signal_var) -> tuple[np
                          f"got shape {ell.shape}")
     if not np.all(np.isfinite(ell)) or np.any(ell <= 0):
         raise ValueError(f"lengthscales = {ell} must be finite and > 0")
-    if not np.isfinite(signal_var) or signal_var <= 0:
-        raise ValueError(f"signal_var = {signal_var} must be finite and > 0")
+    number = as_real(signal_var)
+    if number is None or not np.isfinite(number) or number <= 0:
+        raise ValueError(f"signal_var = {signal_var!r} must be finite and > 0")
     for name, X in (("X1", X1), ("X2", X2)):
         if not np.all(np.isfinite(X)):
             raise ValueError(f"{name} contains NaN or infinite values")

@@ -108,6 +108,20 @@ class Person:
     grip_force: float  # N, the person's final grip force
     arm_stiffness: float  # N/m
 
+    def __post_init__(self):
+        # A person of one's own making (chapter 4) is checked as the draw's ranges describe people: an offset may
+        # take either sign, the start may be at once; the grip takes time to build, with a force, on an arm.
+        for name in ("height_offset", "lateral_offset", "start_delay", "close_time", "grip_force", "arm_stiffness"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating) \
+                    or not math.isfinite(value):
+                raise ValueError(f"Person.{name} = {value!r} must be a finite number")
+        if self.start_delay < 0:
+            raise ValueError(f"Person.start_delay = {self.start_delay!r} s must be >= 0")
+        for name, unit in (("close_time", "s"), ("grip_force", "N"), ("arm_stiffness", "N/m")):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"Person.{name} = {getattr(self, name)!r} {unit} must be > 0")
+
     @classmethod
     def draw(cls, rng: np.random.Generator) -> Person:
         """Draw a person: rng is a numpy Generator (the episode's seed decides everything)."""

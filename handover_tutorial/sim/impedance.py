@@ -193,7 +193,12 @@ def impedance_wrench(
     error: (6,) pose error Δx = [m, rad] (see :func:`pose_error`); error_rate: (6,) Δẋ = ẋ_ref − ẋ in
     [m/s, rad/s]; stiffness P and damping D: (6, 6) in the same frame.
     """
-    return damping @ np.asarray(error_rate, dtype=float) + stiffness @ np.asarray(error, dtype=float)
+    error, error_rate = _vector(error, 6, "error"), _vector(error_rate, 6, "error_rate")
+    stiffness, damping = np.asarray(stiffness, dtype=float), np.asarray(damping, dtype=float)
+    if stiffness.shape != (6, 6) or damping.shape != (6, 6):
+        raise ValueError(f"stiffness and damping must be (6, 6) matrices (stiffness_matrix builds P from the "
+                         f"gains); got shapes {stiffness.shape} and {damping.shape}")
+    return damping @ error_rate + stiffness @ error
 
 
 def nullspace_torque(
