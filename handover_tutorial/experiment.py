@@ -582,7 +582,9 @@ def _mean_or_none(values):
 def format_table(summary: dict) -> str:
     """Ours beside the paper's, as plain text: the rewards (mean over trials, then each trial), the learned
     policy mean and its change with the hand speed, and how far each parameter moved at the middle speed."""
-    settings = summary["settings"]
+    from handover_tutorial.plots import check_summary
+
+    settings = check_summary(summary)["settings"]
     notes = []
     rater = settings.get("rater", "noisy")
     if rater != "noisy":

@@ -118,3 +118,18 @@ def test_policy_parameters_draws_the_means_against_speed_and_each_safe_range():
 def test_a_confidence_level_in_percent_is_refused():
     with pytest.raises(ValueError, match=r"level = 95 must be a probability in \(0, 1\)"):
         plots.confidence_band(np.ones((3, 4)), level=95)
+
+
+def test_figures_and_the_table_say_what_is_wrong_with_a_summary_that_is_not_one(tmp_path):
+    from handover_tutorial.experiment import format_table
+
+    for call in (lambda s: plots.learning_curve(s), lambda s: plots.gp_length_scales(s),
+                 lambda s: plots.save_experiment_figures(s, tmp_path), format_table):
+        with pytest.raises(ValueError, match="it is not what run_experiment returns"):
+            call({"curves": []})
+        with pytest.raises(ValueError, match="must be the dict that run_experiment returns .* got a list"):
+            call([{"trials": []}])
+        with pytest.raises(ValueError, match=r"summary\['trials'\] must list at least one trial"):
+            call({"settings": {}, "trials": []})
+    plt.close("all")
+    assert list(tmp_path.iterdir()) == []
