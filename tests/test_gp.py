@@ -313,6 +313,8 @@ def test_no_feedback_leaves_the_prior():
         (None, ([0, 1], [3.0]), 1.0, 1.0, "same length"),
         ([[0, 1]], None, 0.0, 1.0, "sigma_p = 0.0"),
         ([[0, 1]], None, 1.0, -2.0, "sigma_r = -2.0"),
+        ([[0, 1]], None, None, 1.0, "sigma_p = None must be a finite number > 0"),
+        ([[0, 1]], None, "0.5", 1.0, "sigma_p = '0.5' must be a finite number > 0"),
     ],
 )
 def test_malformed_feedback_is_rejected_by_name(prefs, ratings, sp, sr, match):

@@ -264,3 +264,10 @@ def test_low_pass_rejects_bad_settings():
         grip.LowPass(0.0, 1e-3)
     with pytest.raises(ValueError, match="dt"):
         grip.LowPass(10.0, -1e-3)
+
+
+def test_a_law_constant_that_is_not_a_number_is_named():
+    with pytest.raises(ValueError, match="slope = '2.5', f_min = 200.0.* must be numbers"):
+        grip.finger_position(10.0, "2.5", 200.0)
+    with pytest.raises(ValueError, match="f_min = None"):
+        grip.finger_position(10.0, 2.5, None)

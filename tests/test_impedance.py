@@ -509,3 +509,13 @@ def test_impedance_wrench_refuses_gains_given_as_vectors_and_errors_of_the_wrong
         imp.impedance_wrench(np.ones(6), np.zeros(6), np.diag(stiffness), np.eye(6))  # the gains, not P
     with pytest.raises(ValueError, match=r"error must have 6 values; got shape \(6, 1\)"):
         imp.impedance_wrench(np.ones((6, 1)), np.zeros(6), stiffness, np.eye(6))
+
+
+def test_a_damping_ratio_or_refresh_that_is_not_a_number_is_named():
+    inertia, stiffness = np.eye(6), imp.stiffness_matrix(*PAPER_P)
+    with pytest.raises(ValueError, match="zeta = None must be finite and > 0"):
+        imp.critical_damping(stiffness, inertia, zeta=None)
+    with pytest.raises(ValueError, match="zeta = 'one' must be finite and > 0"):
+        imp.ImpedanceController(*PAPER_P, zeta="one")
+    with pytest.raises(ValueError, match="refresh_every = 1.5 must be an integer >= 1"):
+        imp.ImpedanceController(*PAPER_P, refresh_every=1.5)

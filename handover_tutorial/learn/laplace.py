@@ -29,6 +29,8 @@ import scipy.sparse as sparse
 from scipy.linalg import cho_factor, cho_solve, cholesky, solve_triangular
 from scipy.linalg.lapack import dpstrf
 
+from handover_tutorial.params import as_real
+
 from .probit import log_cdf_and_ratio, probit_curvature
 
 _HALF_LOG_2PI = 0.5 * np.log(2.0 * np.pi)
@@ -117,10 +119,10 @@ def check_feedback(n_items: int, preferences, ratings) -> Feedback:
 
 
 def _check_positive(value: float, name: str) -> float:
-    value = float(value)
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} = {value} must be a finite number > 0")
-    return value
+    number = as_real(value)
+    if number is None or not np.isfinite(number) or number <= 0:
+        raise ValueError(f"{name} = {value!r} must be a finite number > 0")
+    return number
 
 
 def check_kernel_matrix(K) -> np.ndarray:

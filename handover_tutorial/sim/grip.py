@@ -83,7 +83,7 @@ def finger_position(
     Returns a float for a scalar load, else an array of the load's shape.
     """
     _check_law(slope, f_min, f_closed, f_open)
-    if np.ndim(load) == 0:
+    if isinstance(load, float | int) or np.ndim(load) == 0:  # (the isinstance first: np.ndim is slow per step)
         value = f_min + slope * (float(load) - pivot_load)
         return min(max(value, f_open), f_closed)
     return np.clip(f_min + slope * (np.asarray(load, dtype=float) - pivot_load), f_open, f_closed)
@@ -260,9 +260,14 @@ def _check_weight(weight: float) -> None:
 
 
 def _check_law(slope: float, f_min: float, f_closed: float, f_open: float) -> None:
-    if not (math.isfinite(slope) and slope >= 0):
+    try:
+        finite = [math.isfinite(v) for v in (slope, f_min, f_closed, f_open)]
+    except TypeError:  # a text or None where a number goes
+        raise ValueError(f"slope = {slope!r}, f_min = {f_min!r}, f_closed = {f_closed!r} and f_open = {f_open!r} "
+                         "must be numbers (counts/N for the slope, counts for the others)") from None
+    if not (finite[0] and slope >= 0):
         raise ValueError(f"slope = {slope} counts/N must be finite and >= 0")
-    if not (math.isfinite(f_open) and math.isfinite(f_closed) and f_open < f_closed):
+    if not (finite[3] and finite[2] and f_open < f_closed):
         raise ValueError(f"need f_open < f_closed (counts); got f_open = {f_open}, f_closed = {f_closed}")
-    if not (math.isfinite(f_min) and f_open <= f_min <= f_closed):
+    if not (finite[1] and f_open <= f_min <= f_closed):
         raise ValueError(f"f_min = {f_min} counts is outside [f_open, f_closed] = [{f_open:g}, {f_closed:g}]")

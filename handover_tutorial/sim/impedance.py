@@ -29,6 +29,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from handover_tutorial.params import as_real
+
 #: Joint torque limits of the KUKA LBR iiwa 14 R820 in Nm (the manufacturer's data sheet), joints 1..7.
 IIWA14_TORQUE_LIMITS = np.array([320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0])
 
@@ -94,8 +96,8 @@ def task_inertia(jacobian: np.ndarray, mass_matrix: np.ndarray, damping: float =
     of M is formed.
     """
     jacobian, mass_matrix = _check_jacobian_mass(jacobian, mass_matrix)
-    if not (np.isfinite(damping) and damping >= 0):
-        raise ValueError(f"damping = {damping} must be finite and >= 0")
+    if not (_number(damping) >= 0):  # NaN (or a text, None) fails
+        raise ValueError(f"damping = {damping!r} must be finite and >= 0")
     minv_jt = np.linalg.solve(mass_matrix, jacobian.T)
     return _inverse_spd(_regularised(jacobian @ minv_jt, damping))
 
@@ -116,8 +118,8 @@ def critical_damping(stiffness: np.ndarray, task_inertia: np.ndarray, zeta: floa
             f"stiffness and task_inertia must be square and of the same shape; got {stiffness.shape} and "
             f"{inertia.shape}"
         )
-    if not (np.isfinite(zeta) and zeta > 0):
-        raise ValueError(f"zeta = {zeta} must be finite and > 0")
+    if not (math.isfinite(_number(zeta)) and _number(zeta) > 0):
+        raise ValueError(f"zeta = {zeta!r} must be finite and > 0")
     try:
         chol = np.linalg.cholesky(0.5 * (inertia + inertia.T))
     except np.linalg.LinAlgError:
@@ -300,13 +302,13 @@ class ImpedanceController:
         refresh_every: int = 1,
     ):
         stiffness = stiffness_matrix(stiffness_trans, stiffness_rot)
-        if not (np.isfinite(zeta) and zeta > 0):
-            raise ValueError(f"zeta = {zeta} must be finite and > 0")
+        if not (math.isfinite(_number(zeta)) and _number(zeta) > 0):
+            raise ValueError(f"zeta = {zeta!r} must be finite and > 0")
         if gains_frame not in ("current", "reference"):
             raise ValueError(f"gains_frame = {gains_frame!r} must be 'current' or 'reference'")
-        if not (np.isfinite(regularisation) and regularisation >= 0):
-            raise ValueError(f"regularisation = {regularisation} must be finite and >= 0")
-        if int(refresh_every) != refresh_every or refresh_every < 1:
+        if not (math.isfinite(_number(regularisation)) and _number(regularisation) >= 0):
+            raise ValueError(f"regularisation = {regularisation!r} must be finite and >= 0")
+        if isinstance(refresh_every, bool) or not isinstance(refresh_every, int | np.integer) or refresh_every < 1:
             raise ValueError(f"refresh_every = {refresh_every} must be an integer >= 1")
         self.stiffness_hand = stiffness
         self.zeta = float(zeta)
@@ -435,6 +437,12 @@ class ImpedanceController:
 
 
 # --- internals ----------------------------------------------------------------------------------------------
+
+
+def _number(value) -> float:
+    """``value`` as a float, NaN when it is not a real number (so that a range check names it)."""
+    number = as_real(value)
+    return math.nan if number is None else number
 
 
 def _check_jacobian_mass(jacobian, mass_matrix) -> tuple[np.ndarray, np.ndarray]:
