@@ -236,7 +236,7 @@ def validate_seed(seed, name: str = "seed") -> int:
 
 def clip_to_bounds(omega: np.ndarray) -> np.ndarray:
     """Clip samples (..., 7) to the safe bounds, and keep d_min below d_max by at least 50 mm."""
-    omega = np.clip(np.asarray(omega, dtype=float), LOWER, UPPER)
+    omega = np.clip(_vectors(omega, "omega"), LOWER, UPPER)
     i_min, i_max = NAMES.index("d_min"), NAMES.index("d_max")
     gap = 50.0
     d_min = np.minimum(omega[..., i_min], omega[..., i_max] - gap)
@@ -253,7 +253,21 @@ def to_si(omega: np.ndarray) -> dict[str, float]:
 
 def unit_box(omega: np.ndarray) -> np.ndarray:
     """Scale ω (..., 7) to the unit box of the safe bounds (the GP's input scaling)."""
-    return (np.asarray(omega, dtype=float) - LOWER) / (UPPER - LOWER)
+    return (_vectors(omega, "omega") - LOWER) / (UPPER - LOWER)
+
+
+def _vectors(omega, name: str) -> np.ndarray:
+    """``omega`` as a float array (..., 7) of numbers (NaN refused), else ValueError naming what it is."""
+    try:
+        arr = np.asarray(omega, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {omega!r} must be parameter vectors of {DIM} numbers "
+                         f"({', '.join(NAMES)})") from None
+    if arr.ndim == 0 or arr.shape[-1] != DIM:
+        raise ValueError(f"{name} must have {DIM} values per vector ({', '.join(NAMES)}); got shape {arr.shape}")
+    if np.isnan(arr).any():
+        raise ValueError(f"{name} contains NaN; a parameter vector needs {DIM} numbers")
+    return arr
 
 
 def parse_assignment(text: str) -> tuple[str, float]:

@@ -63,3 +63,11 @@ def test_clipped_samples_are_safe_and_valid(values):
 def test_unit_box_maps_bounds_to_0_and_1():
     np.testing.assert_allclose(P.unit_box(P.LOWER), 0.0)
     np.testing.assert_allclose(P.unit_box(P.UPPER), 1.0)
+
+
+def test_clipping_and_scaling_name_a_vector_of_the_wrong_length_or_with_nan():
+    for f in (P.clip_to_bounds, P.unit_box):
+        with pytest.raises(ValueError, match=r"omega must have 7 values per vector .*got shape \(6,\)"):
+            f(np.ones(6))
+        with pytest.raises(ValueError, match="omega contains NaN"):
+            f(np.full(7, np.nan))

@@ -146,3 +146,9 @@ def test_wrong_context_or_parameter_shapes_are_rejected():
         pol.sample([0.5], rng=np.random.RandomState(0))
     with pytest.raises(ValueError, match="missing: Sigma"):
         LinearGaussianPolicy.from_dict({"a": [0.0], "A": [[0.0]]})
+
+
+def test_clipping_names_vectors_of_the_wrong_length():
+    policy = LinearGaussianPolicy.initial()
+    with pytest.raises(ValueError, match=r"omegas must have 7 values per vector \(d_ω\); got shape \(2, 6\)"):
+        policy.clip(np.ones((2, 6)))

@@ -120,6 +120,8 @@ class LinearGaussianPolicy:
     def clip(self, omegas) -> np.ndarray:
         """Clip parameter vectors (..., d_ω) to the bounds (unchanged without bounds)."""
         omegas = np.asarray(omegas, dtype=float)
+        if omegas.ndim == 0 or omegas.shape[-1] != self.dim_omega:
+            raise ValueError(f"omegas must have {self.dim_omega} values per vector (d_ω); got shape {omegas.shape}")
         if self.lower is None:
             return omegas.copy()
         if self._has_handover_bounds():
