@@ -12,7 +12,6 @@ import math
 import os
 import pathlib
 import sys
-import tempfile
 from collections.abc import Sequence
 
 from handover_tutorial import __version__
@@ -20,6 +19,7 @@ from handover_tutorial import params as P
 from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
+from handover_tutorial.files import cannot_write_in
 from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings
 
 EXIT_USAGE = 2
@@ -89,11 +89,9 @@ def _gif_file(text: str) -> str:
     parent = path.parent
     if not parent.is_dir():
         raise argparse.ArgumentTypeError(f"the folder {str(parent)!r} of {text!r} does not exist")
-    try:  # a folder that exists but takes no new file (read-only, /proc, ...) is found out now too
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{path.name}.", suffix=".part"):
-            pass
-    except OSError as error:
-        raise argparse.ArgumentTypeError(f"cannot write {text!r}: {error.strerror or error}") from None
+    error = cannot_write_in(parent)  # a folder that exists but takes no new file is found out now too
+    if error is not None:
+        raise argparse.ArgumentTypeError(f"cannot write {text!r}: {error.strerror or error}")
     return text
 
 

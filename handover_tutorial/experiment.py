@@ -22,6 +22,7 @@ import json
 import math
 import os
 import pathlib
+from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, replace
 from functools import partial
@@ -579,11 +580,24 @@ def _mean_or_none(values):
     return float(np.mean(values)) if values else None
 
 
+def check_summary(summary, keys: Sequence[str] = ("settings", "trials")) -> Mapping:
+    """``summary`` if it is what :func:`summarize` returns (a dict with these keys
+    and at least one trial), else ValueError saying what it is instead."""
+    if not isinstance(summary, Mapping):
+        raise ValueError(f"summary must be the dict that run_experiment returns (or summary.json read back); got "
+                         f"a {type(summary).__name__}")
+    missing = [key for key in keys if key not in summary]
+    if missing:
+        raise ValueError(f"summary has no {', '.join(map(repr, missing))}: it is not what run_experiment returns "
+                         f"(its keys: {', '.join(map(str, list(summary)[:8])) or 'none'})")
+    if "trials" in keys and (not isinstance(summary["trials"], Sequence) or len(summary["trials"]) == 0):
+        raise ValueError("summary['trials'] must list at least one trial")
+    return summary
+
+
 def format_table(summary: dict) -> str:
     """Ours beside the paper's, as plain text: the rewards (mean over trials, then each trial), the learned
     policy mean and its change with the hand speed, and how far each parameter moved at the middle speed."""
-    from handover_tutorial.plots import check_summary
-
     settings = check_summary(summary)["settings"]
     notes = []
     rater = settings.get("rater", "noisy")

@@ -1,10 +1,11 @@
-"""Two file-system rules the package keeps wherever it writes: a file is written whole or not at all, and a
-path that cannot be a folder is named before anything is written."""
+"""Three file-system rules the package keeps wherever it writes: a file is written whole or not at all, a path
+that cannot be a folder is named before anything is written, and so is a folder that takes no new file."""
 
 from __future__ import annotations
 
 import os
 import pathlib
+import tempfile
 from collections.abc import Callable
 
 
@@ -16,6 +17,16 @@ def file_in_the_way(folder: str | os.PathLike) -> pathlib.Path | None:
         if candidate.exists():
             return None if candidate.is_dir() else candidate
     return None
+
+
+def cannot_write_in(folder: str | os.PathLike) -> OSError | None:
+    """Why no new file can be made in the existing ``folder`` (read-only, /proc, ...), found by making and
+    removing an empty temporary one; None when it can be."""
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write_check_", suffix=".part"):
+            return None
+    except OSError as error:
+        return error
 
 
 def write_whole(path: str | os.PathLike, write: Callable[[pathlib.Path], object]) -> None:

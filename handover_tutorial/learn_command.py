@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import os
 import pathlib
 import queue as queue_module
 import signal
@@ -29,7 +28,7 @@ from handover_tutorial.experiment import (
     run_experiment,
     trials_without_log,
 )
-from handover_tutorial.files import file_in_the_way, write_whole
+from handover_tutorial.files import cannot_write_in, file_in_the_way, write_whole
 from handover_tutorial.learn.loop import LoopSettings
 
 
@@ -42,11 +41,8 @@ def _unusable_folder(out: pathlib.Path) -> str | None:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         return f"cannot create the output folder {out}: {error.strerror or error}"
-    probe = out / f".write_check_{os.getpid()}"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as error:
+    error = cannot_write_in(out)
+    if error is not None:
         return f"cannot write to the output folder {out}: {error.strerror or error}"
     if (out / "summary.json").is_dir():
         return f"{out / 'summary.json'} is a folder; the run writes its summary there"

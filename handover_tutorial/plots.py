@@ -43,27 +43,14 @@ def confidence_band(curves: np.ndarray, level: float = 0.95) -> tuple[np.ndarray
     return mean, mean - half, mean + half
 
 
-def check_summary(summary, keys: Sequence[str] = ("settings", "trials")) -> Mapping:
-    """``summary`` if it is what :func:`handover_tutorial.experiment.summarize` returns (a dict with these keys
-    and at least one trial), else ValueError saying what it is instead."""
-    if not isinstance(summary, Mapping):
-        raise ValueError(f"summary must be the dict that run_experiment returns (or summary.json read back); got "
-                         f"a {type(summary).__name__}")
-    missing = [key for key in keys if key not in summary]
-    if missing:
-        raise ValueError(f"summary has no {', '.join(map(repr, missing))}: it is not what run_experiment returns "
-                         f"(its keys: {', '.join(map(str, list(summary)[:8])) or 'none'})")
-    if "trials" in keys and (not isinstance(summary["trials"], Sequence) or len(summary["trials"]) == 0):
-        raise ValueError("summary['trials'] must list at least one trial")
-    return summary
-
-
 def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
     """The expected latent reward (GP) and the rater's true quality against E, mean with 95% bands over trials.
 
     summary: the dict of :func:`handover_tutorial.experiment.summarize` (``trials[k]["episodes"]``,
     ``["expected_reward"]``, ``["true_quality"]``).
     """
+    from handover_tutorial.experiment import check_summary
+
     trials = check_summary(summary, ("trials",))["trials"]
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 4))
@@ -216,7 +203,7 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
     ``trials[k]["episodes"]``, ``gp_inputs``); bounds: (floor, ceiling) drawn as dashed lines, by default the
     GP's :data:`~handover_tutorial.learn.gp.DEFAULT_BOUNDS`.
     """
-    from handover_tutorial.experiment import length_scales_per_update
+    from handover_tutorial.experiment import check_summary, length_scales_per_update
 
     trials = check_summary(summary, ("trials",))["trials"]
     names, scales = length_scales_per_update(summary)
@@ -259,6 +246,8 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
 def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples: Mapping | None = None) -> list:
     """Write learning_curve.png, policy_parameters.png, gp_length_scales.png (when the summary has the GP's
     hyperparameters) and handover_forces.png (with ``examples``) to ``out``; returns the paths written."""
+    from handover_tutorial.experiment import check_summary
+
     check_summary(summary)
     out = pathlib.Path(out)
     written = []

@@ -96,7 +96,7 @@ def task_inertia(jacobian: np.ndarray, mass_matrix: np.ndarray, damping: float =
     of M is formed.
     """
     jacobian, mass_matrix = _check_jacobian_mass(jacobian, mass_matrix)
-    if not (_number(damping) >= 0):  # NaN (or a text, None) fails
+    if not _finite_at_least(damping, 0.0):
         raise ValueError(f"damping = {damping!r} must be finite and >= 0")
     minv_jt = np.linalg.solve(mass_matrix, jacobian.T)
     return _inverse_spd(_regularised(jacobian @ minv_jt, damping))
@@ -118,7 +118,7 @@ def critical_damping(stiffness: np.ndarray, task_inertia: np.ndarray, zeta: floa
             f"stiffness and task_inertia must be square and of the same shape; got {stiffness.shape} and "
             f"{inertia.shape}"
         )
-    if not (math.isfinite(_number(zeta)) and _number(zeta) > 0):
+    if not _finite_at_least(zeta, 0.0, strict=True):
         raise ValueError(f"zeta = {zeta!r} must be finite and > 0")
     try:
         chol = np.linalg.cholesky(0.5 * (inertia + inertia.T))
@@ -302,11 +302,11 @@ class ImpedanceController:
         refresh_every: int = 1,
     ):
         stiffness = stiffness_matrix(stiffness_trans, stiffness_rot)
-        if not (math.isfinite(_number(zeta)) and _number(zeta) > 0):
+        if not _finite_at_least(zeta, 0.0, strict=True):
             raise ValueError(f"zeta = {zeta!r} must be finite and > 0")
         if gains_frame not in ("current", "reference"):
             raise ValueError(f"gains_frame = {gains_frame!r} must be 'current' or 'reference'")
-        if not (math.isfinite(_number(regularisation)) and _number(regularisation) >= 0):
+        if not _finite_at_least(regularisation, 0.0):
             raise ValueError(f"regularisation = {regularisation!r} must be finite and >= 0")
         if isinstance(refresh_every, bool) or not isinstance(refresh_every, int | np.integer) or refresh_every < 1:
             raise ValueError(f"refresh_every = {refresh_every} must be an integer >= 1")
@@ -439,10 +439,10 @@ class ImpedanceController:
 # --- internals ----------------------------------------------------------------------------------------------
 
 
-def _number(value) -> float:
-    """``value`` as a float, NaN when it is not a real number (so that a range check names it)."""
+def _finite_at_least(value, low: float, *, strict: bool = False) -> bool:
+    """True for a finite real number >= low (> low when strict); False for anything else (NaN, a text, None)."""
     number = as_real(value)
-    return math.nan if number is None else number
+    return number is not None and math.isfinite(number) and (number > low if strict else number >= low)
 
 
 def _check_jacobian_mass(jacobian, mass_matrix) -> tuple[np.ndarray, np.ndarray]:

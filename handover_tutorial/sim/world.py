@@ -10,8 +10,9 @@ Settings, and why:
   finger drive 9 Hz, the person's arm 3 Hz) keeps ω·dt below 0.3 for a 5 ms hold, a margin we keep well short
   of where a held control law goes unstable (the finger drive comes closest, at 0.27; the stiffest arm is at
   0.20; a 20 ms period does blow up, see tests/test_episode.py). The Python control law costs a little less than
-  the three physics steps of a period, so the physics is more than half of the wall time, and an episode runs
-  6 to 11 times faster than real time, depending on the machine (bench/episode.py, README "Speed").
+  the three physics steps of a period, so the physics is about half of the wall time, and an episode runs
+  several times faster than real time, depending on the machine and its load (bench/episode.py measures both;
+  README "Speed").
 - 50 solver iterations (``SOLVER_ITERATIONS``): with fewer, the grasp's slip force was no cheaper to compute
   and drifted; with more nothing changed.
 - deterministic: one client per World, fixed settings, no real-time simulation, no randomness inside the
