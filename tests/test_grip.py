@@ -161,6 +161,16 @@ def test_law_opens_fully_for_a_strong_pull_and_never_leaves_the_range():
     assert max(commands) == grip.F_CLOSED
 
 
+def test_the_episodes_law_is_finger_position_with_its_calibrated_constants():
+    # Chapter 3 derives and grades finger_position; every episode runs FingerLaw.command.
+    for slope in (0.0, 1.3, 2.5, 6.0):
+        law = grip.FingerLaw.calibrated(slope, W)
+        loads = np.linspace(-3 * W, 3 * W, 121)
+        expected = grip.finger_position(loads, slope, law.f_min, law.f_closed, law.f_open, pivot_load=law.pivot_load)
+        assert [law.command(load) for load in loads] == list(expected)
+        np.testing.assert_array_equal(law.command(loads), expected)
+
+
 def test_calibrate_solves_the_stated_conditions():
     f_min, pivot = grip.calibrate(W)
     for slope, fraction in grip.CALIBRATION_STATEMENTS:
@@ -271,3 +281,9 @@ def test_a_law_constant_that_is_not_a_number_is_named():
         grip.finger_position(10.0, "2.5", 200.0)
     with pytest.raises(ValueError, match="f_min = None"):
         grip.finger_position(10.0, 2.5, None)
+    with pytest.raises(ValueError, match="slope = True.* must be numbers"):  # not read as 1 count/N
+        grip.finger_position(10.0, True, 200.0)
+    with pytest.raises(ValueError, match="pivot_load = nan N must be finite"):  # it returned NaN counts
+        grip.finger_position(10.0, 2.5, 200.0, pivot_load=float("nan"))
+    with pytest.raises(ValueError, match="pivot_load = 'x'.* must be numbers"):
+        grip.release_threshold(2.5, f_min=200.0, pivot_load="x")

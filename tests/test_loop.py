@@ -94,6 +94,10 @@ def test_episode_seeds_are_the_seeds_the_trial_ran_its_episodes_with():
     assert len(set(seen.values())) == len(seen)  # every episode meets another person
     with pytest.raises(ValueError, match="seed = -5 must be an integer >= 0"):
         episode_seeds(-5, 3)
+    for count in (-1, 2.5, "3", True):
+        with pytest.raises(ValueError, match=f"n_episodes = {count!r} must be an integer >= 0"):
+            episode_seeds(5, count)
+    assert episode_seeds(5, 0).shape == (0,)
 
 
 def test_same_seed_same_trial_and_executor_matches_sequential():

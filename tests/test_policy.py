@@ -144,6 +144,8 @@ def test_wrong_context_or_parameter_shapes_are_rejected():
         pol.log_prob(np.zeros((2, 2)), np.zeros(3))
     with pytest.raises(ValueError, match="rng must be a numpy Generator"):
         pol.sample([0.5], rng=np.random.RandomState(0))
+    with pytest.raises(ValueError, match="rng = -1 must be an integer >= 0"):
+        pol.sample([0.5], rng=-1)
     with pytest.raises(ValueError, match="missing: Sigma"):
         LinearGaussianPolicy.from_dict({"a": [0.0], "A": [[0.0]]})
 

@@ -442,8 +442,12 @@ def run_trial(
 
 def episode_seeds(seed: int, n_episodes: int) -> np.ndarray:
     """The seed that :func:`run_trial` passes to ``run_episode`` for each episode id of trial ``seed``
-    (n_episodes,): with it, any episode of a kept trial can be run again, bit for bit."""
-    return np.random.default_rng([params.validate_seed(seed), 1]).integers(2**31, size=n_episodes)
+    (n_episodes,): with it, any episode of a kept trial can be run again, bit for bit. n_episodes: an integer
+    >= 0."""
+    seed = params.validate_seed(seed)
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int | np.integer) or n_episodes < 0:
+        raise ValueError(f"n_episodes = {n_episodes!r} must be an integer >= 0")
+    return np.random.default_rng([seed, 1]).integers(2**31, size=int(n_episodes))
 
 
 def run_trials(

@@ -138,9 +138,9 @@ class LinearGaussianPolicy:
         contexts: (N, d_s) or (N,); rng: a numpy Generator (or an int seed). Returns (N, d_ω).
         """
         if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
-            rng = np.random.default_rng(int(rng))
+            rng = np.random.default_rng(params.validate_seed(rng, "rng"))
         if not isinstance(rng, np.random.Generator):
-            raise ValueError(f"rng must be a numpy Generator or an int seed; got {type(rng).__name__}")
+            raise ValueError(f"rng must be a numpy Generator or an int seed >= 0; got {type(rng).__name__}")
         mu = self.mean(contexts)
         noise = rng.standard_normal(mu.shape)
         return self.clip(mu + noise @ self._chol.T)

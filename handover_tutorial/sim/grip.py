@@ -82,7 +82,7 @@ def finger_position(
     pivot_load: F_pivot in N; 0 gives the paper's plain law f_min + m F_l.
     Returns a float for a scalar load, else an array of the load's shape.
     """
-    _check_law(slope, f_min, f_closed, f_open)
+    _check_law(slope, f_min, f_closed, f_open, pivot_load)
     if isinstance(load, float | int) or np.ndim(load) == 0:  # (the isinstance first: np.ndim is slow per step)
         value = f_min + slope * (float(load) - pivot_load)
         return min(max(value, f_open), f_closed)
@@ -132,7 +132,7 @@ def release_threshold(
         cal_f_min, cal_pivot = calibrate(weight, f_closed)
         f_min = cal_f_min if f_min is None else f_min
         pivot_load = cal_pivot if pivot_load is None else pivot_load
-    _check_law(slope, f_min, f_closed, F_OPEN)
+    _check_law(slope, f_min, f_closed, F_OPEN, pivot_load)
     if slope == 0:
         return math.inf
     return max(0.0, weight - pivot_load - (f_closed - f_min) / slope)
@@ -155,9 +155,7 @@ class FingerLaw:
 
     def __post_init__(self):
         _check_weight(self.weight)
-        _check_law(self.slope, self.f_min, self.f_closed, self.f_open)
-        if not math.isfinite(self.pivot_load):
-            raise ValueError(f"pivot_load = {self.pivot_load} N must be finite")
+        _check_law(self.slope, self.f_min, self.f_closed, self.f_open, self.pivot_load)
 
     @classmethod
     def calibrated(cls, slope: float, weight: float = PAPER_WEIGHT, f_closed: float = F_CLOSED) -> FingerLaw:
@@ -259,12 +257,26 @@ def _check_weight(weight: float) -> None:
         raise ValueError(f"weight = {weight} N must be finite and > 0")
 
 
-def _check_law(slope: float, f_min: float, f_closed: float, f_open: float) -> None:
+def _check_law(slope: float, f_min: float, f_closed: float, f_open: float, pivot_load: float = 0.0) -> None:
+    isfinite = math.isfinite
+    try:  # the usual case first, in one expression: every control step of an episode comes here
+        if (slope.__class__ is not bool and isfinite(slope) and slope >= 0 and isfinite(f_open)
+                and isfinite(f_closed) and f_open < f_closed and isfinite(f_min) and f_open <= f_min <= f_closed
+                and isfinite(pivot_load)):
+            return
+    except TypeError:
+        pass
+    values = (slope, f_min, f_closed, f_open, pivot_load)
     try:
-        finite = [math.isfinite(v) for v in (slope, f_min, f_closed, f_open)]
-    except TypeError:  # a text or None where a number goes
-        raise ValueError(f"slope = {slope!r}, f_min = {f_min!r}, f_closed = {f_closed!r} and f_open = {f_open!r} "
-                         "must be numbers (counts/N for the slope, counts for the others)") from None
+        if isinstance(slope, bool):  # True would count as 1 count/N
+            raise TypeError
+        finite = [math.isfinite(v) for v in values]
+    except TypeError:  # a text, None or a switch where a number goes
+        raise ValueError(f"slope = {slope!r}, f_min = {f_min!r}, f_closed = {f_closed!r}, f_open = {f_open!r} and "
+                         f"pivot_load = {pivot_load!r} must be numbers (counts/N for the slope, N for the pivot "
+                         "load, counts for the others)") from None
+    if not finite[4]:
+        raise ValueError(f"pivot_load = {pivot_load} N must be finite")
     if not (finite[0] and slope >= 0):
         raise ValueError(f"slope = {slope} counts/N must be finite and >= 0")
     if not (finite[3] and finite[2] and f_open < f_closed):
