@@ -155,7 +155,9 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
     labels = list(episodes)
     if fig is None:
         fig = plt.figure(figsize=(3.2 * max(len(labels), 1), 5))
-    axes = fig.subplots(2, max(len(labels), 1), squeeze=False)
+    # One force scale and one rate scale for all columns, so that static and dynamic, initial and learned
+    # compare at a glance (the paper: dynamic forces and jerks are "significantly higher").
+    axes = fig.subplots(2, max(len(labels), 1), squeeze=False, sharey="row")
     for k, label in enumerate(labels):
         ep = episodes[label]
         time, force = np.asarray(ep.time), np.asarray(ep.wrist_force)
@@ -181,12 +183,12 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
             ax_f.plot(t_log[keep] - origin, force_log[keep, axis], lw=1, label=f"F{name}")
         ax_f.plot(t_log[keep] - origin, magnitude[keep], color="k", lw=1.5, label="|F|")
         ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
-        ax_f.set_ylabel("force [N]")
         if rate is not None:
             shown = (t_rate >= t0) & (t_rate <= t_end)
             ax_r.plot(t_rate[shown] - origin, rate[shown], color="C3", lw=1)
-        ax_r.set_ylabel("d|F|/dt [N/s]")
         ax_r.set_xlabel("time from contact [s]" if start is not None else "time [s]")
+    axes[0, 0].set_ylabel("force [N]")
+    axes[1, 0].set_ylabel("d|F|/dt [N/s]")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     return fig

@@ -41,6 +41,9 @@ def test_handover_forces_of_a_static_and_a_dynamic_handover():
     for rate_axis, episode in zip(axes[2:], episodes.values(), strict=True):
         drawn = max(np.max(line.get_ydata()) for line in rate_axis.get_lines())
         assert abs(drawn - episode.metrics.peak_force_rate) < 1e-6
+    # One scale per row: the dynamic handover's larger forces show as larger.
+    assert axes[0].get_ylim() == axes[1].get_ylim() and axes[2].get_ylim() == axes[3].get_ylim()
+    assert axes[1].get_ylim()[1] >= episodes["dynamic"].metrics.peak_force
     plt.close(fig)
 
 
