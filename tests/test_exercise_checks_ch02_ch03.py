@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from handover_tutorial.exercises import ch02, ch03
 from handover_tutorial.sim import grip, impedance
@@ -79,6 +80,19 @@ def test_damping_checks_accept_the_package():
     ch02.check_critical_damping_diagonal(impedance.critical_damping)
     ch02.check_critical_damping(impedance.critical_damping, n_cases=6)
     ch02.check_critical_damping(impedance.critical_damping, seed=23, n_cases=2)
+
+
+def test_damping_check_accepts_another_correct_method():
+    # The modal form from the generalised eigenvectors of (P, Λ): Vᵀ Λ V = I, Vᵀ P V = diag(ω²), so that
+    # D = Λ V diag(2ω) Vᵀ Λ. Where P is semi-definite it differs from the package's symmetric square root by
+    # ~1e-6 of D's size, rounding only.
+    def modal(stiffness, inertia):
+        omega2, modes = scipy.linalg.eigh(stiffness, inertia)
+        return inertia @ (modes * (2.0 * np.sqrt(np.clip(omega2, 0.0, None)))) @ modes.T @ inertia
+
+    ch02.check_critical_damping_diagonal(modal)
+    for seed in (None, 23, 31):
+        ch02.check_critical_damping(modal, seed=seed, n_cases=6)
 
 
 def _per_axis(stiffness, inertia):

@@ -1,5 +1,6 @@
 """The checks of chapters 5-7 accept correct answers (written here independently) and reject typical mistakes."""
 
+import types
 from itertools import combinations
 
 import numpy as np
@@ -121,6 +122,22 @@ def test_ch06_catches_the_naive_ratio_in_the_tail():
     ch06.check_probit_grad_hess(naive)  # fine for moderate margins
     with pytest.raises(AssertionError, match="NaN or inf"):
         ch06.check_probit_far_violations(naive)
+
+
+def test_ch06_grades_the_newton_step_apart_from_the_gradient_exercise():
+    # A notebook whose probit_grad_hess misses the √2 and whose newton_step, which calls it, is right: one
+    # mistake, and only exercise 1 fails.
+    def no_sqrt2(f, preferences, sigma_p):
+        return probit_grad_hess(f, preferences, sigma_p / np.sqrt(2.0))
+
+    notebook = {"np": np, "probit_grad_hess": no_sqrt2}
+    step = types.FunctionType(newton_step.__code__, notebook, "newton_step")
+    with pytest.raises(AssertionError, match="the gradient"):
+        ch06.check_probit_grad_hess(notebook["probit_grad_hess"])
+    ch06.check_newton_step(step)
+    assert notebook["probit_grad_hess"] is no_sqrt2  # the student's own again after the check
+    with pytest.raises(AssertionError, match="the step itself"):  # a wrong step still fails, and says where
+        ch06.check_newton_step(lambda *args: 1.01 * step(*args))
 
 
 def test_ch06_rejects_a_step_without_the_prior_mean():

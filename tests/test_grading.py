@@ -144,6 +144,32 @@ def test_graded_cells_are_well_formed(path):
             assert not meta.get("grade"), f"{meta.get('grade_id')}: a graded cell must not import pybullet"
 
 
+# The package function whose code answers an exercise, where it is not the exercise's own name.
+ANSWERED_BY = {"newton_step": "laplace_map"}
+
+
+@pytest.mark.parametrize("path", ALL, ids=[p.stem for p in ALL])
+def test_no_chapter_shows_the_packages_answer_before_the_exercise_is_checked(path):
+    """A chapter shows the package's version of an exercise's function only after the exercise's graded check
+    (a student who reads it first has only to copy it)."""
+    cells = _load(path)["cells"]
+    shown = []  # (cell index, function name) of every show(...)
+    for k, cell in enumerate(cells):
+        for line in _source(cell).splitlines():
+            if line.startswith("show(") and line.endswith(")"):
+                shown.append((k, line[len("show("):-1].rsplit(".", 1)[-1]))
+    for k, cell in enumerate(cells):
+        if not _nbgrader(cell).get("solution"):
+            continue
+        defined = [line[len("def "):].split("(")[0] for line in _source(cell).splitlines() if line.startswith("def ")]
+        checked_at = next((j for j in range(k + 1, len(cells)) if _nbgrader(cells[j]).get("grade")), len(cells))
+        for name in defined:
+            for answer in {name, ANSWERED_BY.get(name, name)}:
+                early = [j for j, shown_name in shown if shown_name == answer and j < checked_at]
+                assert not early, (f"{path.name}: cell {early[0]} shows {answer} before {name} is checked "
+                                   f"(cell {checked_at})")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", IDS)
 def test_release_removes_solutions_and_hidden_tests(name, graded):

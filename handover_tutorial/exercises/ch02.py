@@ -130,7 +130,10 @@ def _compare_damping(student: Callable, stiffness: np.ndarray, inertia: np.ndarr
             f"{label}: D Λ⁻¹ D should equal 4 P for a critically damped system, but it is off by up to "
             f"{float(np.max(np.abs(residual))):.3g} (P is of size {scale / 4:.3g}).{hint}"
         )
-    assert_close(damping, expected, rtol=1e-6, atol=1e-8, what=f"{label}: D in N s/m, Nm s/rad")
+    # The tolerance scales with D: correct methods (a symmetric square root, the generalised eigenvectors of
+    # (P, Λ)) differ by ~1e-6 of D's largest entry where P is only semi-definite, far above a fixed 1e-8.
+    atol = max(1e-8, 1e-6 * float(np.max(np.abs(expected))))
+    assert_close(damping, expected, rtol=1e-6, atol=atol, what=f"{label}: D in N s/m, Nm s/rad")
 
 
 def check_critical_damping_diagonal(student: Callable | None = None, seed: int | None = None) -> None:

@@ -9,6 +9,7 @@ on inputs drawn here, not on the notebook's.
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -100,6 +101,29 @@ def _reference_step(K, f, prefs, ratings, sigma_p, sigma_r, mean) -> np.ndarray:
     return f - np.linalg.solve(hessian, gradient)
 
 
+def _package_probit_grad_hess(f, preferences, sigma_p):
+    """Exercise 1's answer from the package: the gradient and Hessian of −Σ log Φ."""
+    _, loglik_grad, W = laplace.log_likelihood(np.asarray(f, dtype=float), np.asarray(preferences), None, sigma_p,
+                                               _UNUSED_SIGMA_R)
+    return -loglik_grad, W
+
+
+@contextmanager
+def _exercise_one_from_the_package(student: Callable):
+    """While the Newton step is checked, the student's ``probit_grad_hess`` (which the step calls by name from the
+    notebook) is the package's, so that one mistake in exercise 1 does not cost exercise 2's points too."""
+    namespace = getattr(student, "__globals__", None)
+    if not isinstance(namespace, dict) or "probit_grad_hess" not in namespace:
+        yield
+        return
+    own = namespace["probit_grad_hess"]
+    namespace["probit_grad_hess"] = _package_probit_grad_hess
+    try:
+        yield
+    finally:
+        namespace["probit_grad_hess"] = own
+
+
 def check_newton_step(student: Callable | None = None, seed: int | None = None, n_cases: int = 3) -> None:
     """Check ``newton_step(K, f, preferences, ratings, sigma_p, sigma_r, mean) -> f_new``.
 
@@ -111,6 +135,12 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
     student = lookup(student, "newton_step")
+    with _exercise_one_from_the_package(student):
+        _check_newton_step(student, seed, n_cases)
+    passed(f"newton_step matches the package on {n_cases} random problems and converges to its MAP")
+
+
+def _check_newton_step(student: Callable, seed: int | None, n_cases: int) -> None:
     for case in range(n_cases):
         K, f, prefs, ratings, sigma_p, sigma_r, mean = _problem(check_rng(seed, 650 + case))
         label = f"case {case + 1} ({len(f)} items, {len(prefs)} preferences, {len(ratings[0])} ratings)"
@@ -128,7 +158,8 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
                         "rating adds its own term to the gradient and to W, and `a[idx] += b` adds only one per "
                         "repeated index, where `np.add.at(a, idx, b)` adds them all.")
             else:
-                hint = "newton_step uses your probit_grad_hess: if that fails its own check, mend it first."
+                hint = ("this check runs your step with the package's probit_grad_hess, so the difference is in the "
+                        "step itself: the ratings' terms, the sign of the gradient, or the form of the step.")
             raise AssertionError(f"{error}. Hint: {hint}") from None
     K, _, prefs, ratings, sigma_p, sigma_r, mean = _problem(check_rng(seed, 660), n_items=8)
     f = np.full(len(K), mean)
@@ -137,4 +168,3 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
                        dtype=float)
     mode = laplace.laplace_map(K, prefs, ratings, sigma_p, sigma_r, mean).f
     assert_close(f, mode, rtol=1e-5, atol=1e-5, what="30 Newton steps from f = m: the MAP latent rewards")
-    passed(f"newton_step matches the package on {n_cases} random problems and converges to its MAP")
