@@ -35,7 +35,7 @@ from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.log import FeedbackLog, describe_differences
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, SimulatedRater, true_quality
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
-from handover_tutorial.files import write_whole
+from handover_tutorial.files import only_writer, write_whole
 from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings, TrialResult, run_trial, run_trials
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.params import (
@@ -198,15 +198,29 @@ def one_trial(
     evaluation_episodes = _check_evaluation_episodes(evaluation_episodes)
     seed = P.validate_seed(seed)
     rater = SimulatedRater.of_kind(rater, seed + 7919)
-    log = None
-    if out_dir is not None:
-        # The log grows under a temporary name and replaces an earlier run's log of this seed only when the
-        # trial is done, together with its kept result: a stopped run leaves the earlier trial as it was.
-        log_path = pathlib.Path(out_dir) / FEEDBACK_FILE.format(seed=seed)
-        running = log_path.with_name(log_path.name + RUNNING_SUFFIX)
-        running.unlink(missing_ok=True)
-        log = FeedbackLog(running)
+    if out_dir is None:
+        return _one_trial(seed, settings, None, runner, progress_queue, rater, evaluation_episodes, initial_std)
+    # The log grows under a temporary name and replaces an earlier run's log of this seed only when the trial is
+    # done, together with its kept result: a stopped run leaves the earlier trial as it was.
+    log_path = pathlib.Path(out_dir) / FEEDBACK_FILE.format(seed=seed)
+    running = log_path.with_name(log_path.name + RUNNING_SUFFIX)
+    running.unlink(missing_ok=True)
+    log = FeedbackLog(running)
+    # Held open until the end, so that its file's identity (the inode) cannot pass to another file meanwhile.
+    with open(running, "rb") as own:
+        result = _one_trial(seed, settings, log, runner, progress_queue, rater, evaluation_episodes, initial_std)
+        # Another process writing the same trial to the same folder (not through run_experiment, which holds the
+        # folder) would have replaced the log: keep nothing rather than this result beside another's log.
+        if not running.exists() or running.stat().st_ino != os.fstat(own.fileno()).st_ino:
+            raise RuntimeError(f"{running} is no longer this trial's feedback log: another run writing to {out_dir} "
+                               "replaced it, so this trial is not kept; run it again, one run per folder")
+    os.replace(running, log_path)
+    if kept_with is not None:
+        _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), kept_with, result.to_dict())
+    return result
 
+
+def _one_trial(seed, settings, log, runner, progress_queue, rater, evaluation_episodes, initial_std) -> TrialResult:
     def run(episode_id, context, omega, episode_seed):
         return {**runner(episode_id, context, omega, episode_seed), "omega": list(map(float, omega))}
 
@@ -231,10 +245,6 @@ def one_trial(
             LinearGaussianPolicy.from_dict(result.policy), evaluation_episodes, runner=runner,
             quality=rater.true_quality, progress=lambda done, total: progress(learned + done, learned + total))
         result = replace(result, evaluation=evaluation)
-    if out_dir is not None:
-        os.replace(running, log_path)
-        if kept_with is not None:
-            _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), kept_with, result.to_dict())
     return result
 
 
@@ -368,6 +378,8 @@ def run_experiment(
     out_dir: keeps each trial's feedback log, the finished trials and the initial policy's evaluation; a run
     without ``resume`` starts over and replaces what the folder keeps for its seeds, each file as its new
     content is complete, so a run stopped half-way leaves the earlier run's unfinished trials as they were.
+    While it runs, the process holds ``out_dir`` (:func:`~handover_tutorial.files.only_writer`): a second run on
+    the same folder from another process raises :class:`~handover_tutorial.files.FolderInUse` before it writes.
     resume: reuse the trials and the evaluation that ``out_dir`` keeps from a run with the same settings
     (:func:`finished_results`) and run only the rest; kept results made with other settings raise ValueError
     before anything runs. initial_std: the initial policy's exploration, one of
@@ -391,6 +403,17 @@ def run_experiment(
     if resume and out_dir is None:
         raise ValueError("resume = True needs out_dir, the folder of the earlier run")
     seeds = [seed + k for k in range(n_trials)]
+    if out_dir is None:
+        return _run_experiment(seeds, settings, record, executor, out_dir, runner, progress_queue, rater,
+                               evaluation_episodes, person, resume, initial_std)
+    pathlib.Path(out_dir).mkdir(parents=True, exist_ok=True)
+    with only_writer(out_dir):  # a second run on the same folder stops here, before it writes anything
+        return _run_experiment(seeds, settings, record, executor, out_dir, runner, progress_queue, rater,
+                               evaluation_episodes, person, resume, initial_std)
+
+
+def _run_experiment(seeds, settings, record, executor, out_dir, runner, progress_queue, rater, evaluation_episodes,
+                    person, resume, initial_std) -> dict:
     evaluation_file = None if out_dir is None else pathlib.Path(out_dir) / INITIAL_EVALUATION_FILE
     reused, initial = {}, None
     if resume:

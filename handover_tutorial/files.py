@@ -1,12 +1,23 @@
-"""Three file-system rules the package keeps wherever it writes: a file is written whole or not at all, a path
-that cannot be a folder is named before anything is written, and so is a folder that takes no new file."""
+"""Four file-system rules the package keeps wherever it writes: a file is written whole or not at all, a path
+that cannot be a folder is named before anything is written, and so is a folder that takes no new file; and
+one run at a time writes to an output folder."""
 
 from __future__ import annotations
 
 import os
 import pathlib
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - exercised on Windows only
+    fcntl = None
+
+#: The file in an output folder whose lock says that a run is writing there (it stays, empty, when the run ends).
+LOCK_FILE = ".handover_tutorial.lock"
 
 
 def file_in_the_way(folder: str | os.PathLike) -> pathlib.Path | None:
@@ -31,13 +42,68 @@ def cannot_write_in(folder: str | os.PathLike) -> OSError | None:
 
 def write_whole(path: str | os.PathLike, write: Callable[[pathlib.Path], object]) -> None:
     """Write ``path`` whole or not at all: ``write(part)`` writes the content to ``<path>.part`` beside it,
-    which then replaces ``path`` in one step (``os.replace``). A ``write`` that raises (a Ctrl-C included)
+    which then replaces ``path`` in one step (``os.replace``); each writer's part has its own name, so the last
+    of two writers of one file wins whole. A ``write`` that raises (a Ctrl-C included)
     leaves the earlier ``path`` as it was and removes the part; a process killed half-way can leave the part."""
     path = pathlib.Path(path)
-    part = path.with_name(path.name + ".part")
+    # A part of its own for every writer (process and thread): two writers of one file cannot take each other's.
+    part = path.with_name(f"{path.name}.{os.getpid()}-{threading.get_ident()}.part")
     try:
         write(part)
         os.replace(part, path)
     except BaseException:
         part.unlink(missing_ok=True)
         raise
+
+
+class FolderInUse(RuntimeError):
+    """Another process is running with the same output folder (:func:`only_writer`)."""
+
+
+_held: dict[str, int] = {}
+_held_guard = threading.Lock()
+
+
+@contextmanager
+def only_writer(folder: str | os.PathLike) -> Iterator[None]:
+    """Hold the existing ``folder`` for this process while the block runs: another process that asks for it
+    meanwhile gets :class:`FolderInUse` at once. Two runs writing to one folder would take each other's feedback
+    logs and kept trials; this makes the second stop before it writes anything.
+
+    The hold is an advisory lock (``fcntl.flock``) on :data:`LOCK_FILE` in the folder, released when the block
+    ends or the process dies. Within one process it nests (the command line holds the folder and the experiment
+    it runs asks again). Where ``fcntl`` does not exist (Windows) nothing is held.
+    """
+    key = os.path.realpath(folder)
+    with _held_guard:
+        if key in _held:
+            _held[key] += 1
+            nested = True
+        else:
+            nested = False
+    if nested:
+        try:
+            yield
+        finally:
+            with _held_guard:
+                _held[key] -= 1
+        return
+    if fcntl is None:  # pragma: no cover - Windows
+        yield
+        return
+    fd = os.open(pathlib.Path(folder) / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderInUse(f"another run is writing to {folder}: wait until it has finished, or choose another "
+                              "output folder") from None
+        with _held_guard:
+            _held[key] = 1
+        try:
+            yield
+        finally:
+            with _held_guard:
+                del _held[key]
+    finally:
+        os.close(fd)  # releases the lock

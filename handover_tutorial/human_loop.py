@@ -335,16 +335,29 @@ class HumanLoopSession:
             raise ValueError("the session is finished: every policy update has been made")
         from handover_tutorial.feedback.widgets import rate
 
-        records = rate(
-            self.log,
-            self.current.episode_id,
-            rating=rating,
-            preference=preference,
-            previous_id=self.current.previous_id,
-            skip=skip,
-        )
+        try:
+            records = rate(
+                self.log,
+                self.current.episode_id,
+                rating=rating,
+                preference=preference,
+                previous_id=self.current.previous_id,
+                skip=skip,
+            )
+        except RuntimeError as exc:  # the log changed on disk: another session writes to it
+            raise RuntimeError(self._log_changed(exc)) from exc
         self._after_answer(records)
         return records
+
+    def _log_changed(self, error: RuntimeError) -> str:
+        """Another session, notebook or process wrote to the log: this one stops taking answers (its view of the
+        log is out of date) and says how to go on. Returns the message."""
+        self.stopped = (f"{self.log.path} changed on disk since this session last wrote to it: another session, "
+                        "notebook or process writes to it, and your answer was not saved. Run the session cell "
+                        "again (a new session reads the log as it is now) and answer there")
+        if self._panel is not None:
+            self._panel.finish("this session stopped: another session writes to its log", reason=self.stopped)
+        return self.stopped
 
     # -- the widget ------------------------------------------------------------------------------------------
     @property
@@ -354,6 +367,7 @@ class HumanLoopSession:
             from handover_tutorial.feedback.widgets import RatingPanel
 
             self._panel = RatingPanel(self.log, on_answer=self._after_answer)
+            self._panel.on_log_changed = self._log_changed
             if self.retired:
                 self.retire()
             elif self.current is None:

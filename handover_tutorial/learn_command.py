@@ -28,7 +28,7 @@ from handover_tutorial.experiment import (
     run_experiment,
     trials_without_log,
 )
-from handover_tutorial.files import cannot_write_in, file_in_the_way, write_whole
+from handover_tutorial.files import FolderInUse, cannot_write_in, file_in_the_way, only_writer, write_whole
 from handover_tutorial.learn.loop import LoopSettings
 
 
@@ -102,13 +102,22 @@ class _InterruptFlag:
 
 def main(args: argparse.Namespace) -> int:
     """``python -m handover_tutorial learn``: run, write summary.json, logs and figures, print the table."""
-    from tqdm import tqdm
-
     out = pathlib.Path(args.out)
     problem = _unusable_folder(out)
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
+    try:
+        with only_writer(out):  # held until the summary and the figures are written
+            return _run(args, out)
+    except FolderInUse as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace, out: pathlib.Path) -> int:
+    from tqdm import tqdm
+
     settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
                             n_artificial=args.samples, epsilon=args.epsilon,
                             implied_preferences=args.implied_preferences,

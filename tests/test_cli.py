@@ -327,3 +327,26 @@ def test_learn_refuses_a_bad_epsilon_or_rater(args, message, tmp_path):
     result = run_cli("learn", *QUICK, *out, *args)
     assert result.returncode == 2 and message in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def test_learn_refuses_a_folder_another_run_is_writing_to(tmp_path):
+    # Two runs on one folder took each other's feedback logs: the second now stops before it writes anything.
+    out = tmp_path / "run"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time\n"
+        "from handover_tutorial.files import only_writer\n"
+        f"with only_writer({str(out)!r}):\n"
+        "    print('holding', flush=True)\n"
+        "    time.sleep(120)\n")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "holding"
+        for extra in ((), ("--resume",)):
+            result = run_cli("learn", *QUICK, "--trials", "1", "--out", str(out), *extra)
+            assert result.returncode == 2, result.stderr
+            assert result.stderr.strip() == f"error: another run is writing to {out}: wait until it has finished, " \
+                                            "or choose another output folder"
+    finally:
+        holder.kill()
+        holder.communicate(timeout=30)
+    assert sorted(p.name for p in out.iterdir()) == [".handover_tutorial.lock"]

@@ -6,6 +6,7 @@ here a closed-form stand-in with the same outputs keeps the learning runs short.
 
 import json
 import math
+import multiprocessing
 import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
@@ -32,6 +33,7 @@ from handover_tutorial.experiment import (
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, true_quality
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
+from handover_tutorial.files import LOCK_FILE, FolderInUse, only_writer
 from handover_tutorial.learn.gp import DEFAULT_BOUNDS
 from handover_tutorial.learn.loop import LoopSettings, TrialResult
 from handover_tutorial.learn.policy import LinearGaussianPolicy
@@ -490,3 +492,46 @@ def test_an_evaluation_size_or_a_resume_switch_that_is_not_what_it_seems_is_refu
     with pytest.raises(ValueError, match="resume = 'no' must be True or False"):
         run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path), resume="no")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_trial_whose_log_another_run_replaced_keeps_nothing(tmp_path):
+    # Another process starting the same trial in the same folder (outside run_experiment, which holds the folder)
+    # replaces the growing log while this trial evaluates its policy: the trial must not keep its result beside a
+    # log that is not its own.
+    running = tmp_path / "feedback_seed4.jsonl.running"
+    calls = []
+
+    def replaced_during_the_evaluation(episode_id, context, omega, seed):
+        calls.append(episode_id)
+        if len(calls) == SHORT.total_episodes + 1:
+            running.unlink()
+            FeedbackLog(running, metadata={"another": "run"})
+        return synthetic_handover(episode_id, context, omega, seed)
+
+    with pytest.raises(RuntimeError, match="is no longer this trial's feedback log: another run writing to"):
+        one_trial(4, settings=SHORT, out_dir=str(tmp_path), runner=replaced_during_the_evaluation,
+                  evaluation_episodes=3, kept_with={"any": "record"})
+    assert not (tmp_path / "feedback_seed4.jsonl").exists() and not (tmp_path / "trial_seed4.json").exists()
+
+
+def test_a_second_experiment_on_a_held_folder_stops_before_it_writes(tmp_path):
+    context = multiprocessing.get_context("spawn")
+    ready, release = context.Event(), context.Event()
+    holder = context.Process(target=_hold_folder, args=(str(tmp_path), ready, release))
+    holder.start()
+    try:
+        assert ready.wait(60)
+        with pytest.raises(FolderInUse, match="another run is writing to"):
+            run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path))
+    finally:
+        release.set()
+        holder.join(60)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE]
+    run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path))  # free again
+    assert (tmp_path / "trial_seed0.json").exists()
+
+
+def _hold_folder(folder, ready, release):
+    with only_writer(folder):
+        ready.set()
+        release.wait(60)

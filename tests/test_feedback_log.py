@@ -275,3 +275,26 @@ def test_a_log_whose_first_write_was_torn_opens_empty(tmp_path):
     path.write_bytes(b'{"kind": "header", "format": "handover')  # the kernel died while writing the header
     log = FeedbackLog(path)
     assert log.recovered_torn_line and path.read_bytes() == b"" and len(log.episodes) == 0
+
+
+@pytest.mark.parametrize(("theirs", "opens"), [({"seed": 4}, True), ({"seed": 5}, False)])
+def test_two_sessions_that_start_one_log_at_the_same_moment(tmp_path, monkeypatch, theirs, opens):
+    # Another kernel writes the header between this one's look at the new, empty file and its own header.
+    path = tmp_path / "feedback.jsonl"
+    write = FeedbackLog._write
+    raced = []
+
+    def other_first(self, entry):
+        if not raced:
+            raced.append(True)
+            FeedbackLog(path, metadata=theirs)
+        return write(self, entry)
+
+    monkeypatch.setattr(FeedbackLog, "_write", other_first)
+    if opens:  # the same metadata: nothing to choose between, and the log opens with the other's header
+        log = FeedbackLog(path, metadata={"seed": 4})
+        assert log.metadata == {"seed": 4} and path.read_text().count('"header"') == 1
+    else:
+        with pytest.raises(ValueError, match="started at the same moment by another process, with other metadata"):
+            FeedbackLog(path, metadata={"seed": 4})
+        assert json.loads(path.read_text())["metadata"] == {"seed": 5}

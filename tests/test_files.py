@@ -1,8 +1,11 @@
 """Kept files are written whole or not at all; a file where a folder must be is named."""
 
+import multiprocessing
+import threading
+
 import pytest
 
-from handover_tutorial.files import file_in_the_way, write_whole
+from handover_tutorial.files import LOCK_FILE, FolderInUse, file_in_the_way, only_writer, write_whole
 
 
 def test_write_whole_replaces_the_file_in_one_step(tmp_path):
@@ -33,3 +36,47 @@ def test_file_in_the_way_names_the_nearest_existing_file(tmp_path):
     assert file_in_the_way(blocker) == blocker
     assert file_in_the_way(tmp_path / "new" / "run") is None
     assert file_in_the_way(tmp_path) is None
+
+
+def _hold(folder, ready, release):
+    with only_writer(folder):
+        ready.set()
+        release.wait(60)
+
+
+def test_a_folder_held_by_one_process_is_refused_to_another_until_it_is_released(tmp_path):
+    context = multiprocessing.get_context("spawn")
+    ready, release = context.Event(), context.Event()
+    holder = context.Process(target=_hold, args=(str(tmp_path), ready, release))
+    holder.start()
+    try:
+        assert ready.wait(60)
+        with pytest.raises(FolderInUse, match=f"another run is writing to {tmp_path}"), only_writer(tmp_path):
+            pass
+    finally:
+        release.set()
+        holder.join(60)
+    with only_writer(tmp_path), only_writer(tmp_path):  # free again; and within one process the hold nests
+        pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE]
+
+
+def test_two_writers_of_one_file_each_write_whole(tmp_path):
+    path = tmp_path / "summary.json"
+    errors = []
+
+    def keep(text):
+        try:
+            for _ in range(200):
+                write_whole(path, lambda part: part.write_text(text * 1000))
+        except Exception as error:  # noqa: BLE001 - collected, the test fails below
+            errors.append(error)
+
+    threads = [threading.Thread(target=keep, args=(letter,)) for letter in "ab"]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert errors == []  # one shared part name made one writer's replace fail
+    assert path.read_text() in ("a" * 1000, "b" * 1000)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]

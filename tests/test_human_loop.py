@@ -345,3 +345,32 @@ def test_a_runner_that_is_not_a_function_is_refused_before_the_log_exists(tmp_pa
         with pytest.raises(ValueError, match=re.escape(words)):
             make(tmp_path, name="fresh.jsonl", **kwargs)
         assert not (tmp_path / "fresh.jsonl").exists()
+
+
+def test_a_session_whose_log_another_kernel_writes_to_stops_and_says_run_the_cell_again(tmp_path):
+    # The same chapter open in two kernels: the other one answers first. This session's click writes nothing,
+    # its panel closes and says how to go on (not "open the log again", which is for scripts).
+    session = make(tmp_path)
+    panel = session.panel
+    other_kernel = FeedbackLog(session.log.path)
+    other_kernel.append(Rating(0, 2))
+    before = session.log.path.read_bytes()
+    [eight] = [b for b in panel.buttons if b.description == "8"]
+    eight.click()
+    assert session.log.path.read_bytes() == before
+    assert "not recorded" in panel.error.value and "Run the session cell again" in panel.error.value
+    assert "FeedbackLog(path)" not in panel.error.value
+    assert panel.finished and all(button.disabled for button in panel.buttons)
+    with pytest.raises(ValueError, match="Run the session cell again"):
+        session.answer(rating=8)
+    resumed = make(tmp_path)  # the new session reads both kernels' answers
+    assert resumed.current.episode_id == 1 and list(FeedbackLog(resumed.log.path).feedback) == [Rating(0, 2)]
+
+
+def test_a_session_without_its_panel_says_the_same_when_its_log_changed(tmp_path):
+    session = make(tmp_path)
+    FeedbackLog(session.log.path).append(Rating(0, 2))
+    with pytest.raises(RuntimeError, match="changed on disk since this session last wrote to it.*Run the session"):
+        session.answer(rating=8)
+    with pytest.raises(ValueError, match="Run the session cell again"):
+        session.answer(rating=8)

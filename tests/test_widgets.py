@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import io
 import json
 
@@ -297,6 +298,24 @@ def test_metrics_table_shows_missing_values_as_a_dash():
     table = metrics_table_html(metrics, 0.4)
     assert table.count("–") == 3
     assert "drop" in table and "0.40" in table
+
+
+def test_a_log_that_cannot_be_written_is_named_in_the_panel(tmp_path):
+    # A full disk or a read-only log: the click writes nothing, and the panel says so instead of staying silent.
+    log = FeedbackLog(tmp_path / "feedback.jsonl")
+    chain = Chain(log)
+    panel = RatingPanel(log, on_answer=chain, first=chain.view(0))
+    before = log.path.read_bytes()
+
+    def full_disk(entry):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    log._write = full_disk
+    button(panel, "8").click()
+    assert log.path.read_bytes() == before
+    assert "not recorded" in panel.error.value and "No space left on device" in panel.error.value
+    assert str(log.path) in panel.error.value
+    assert panel.view.episode_id == 0 and "recorded" not in panel.status.value
 
 
 def test_a_second_writer_on_the_log_is_named_in_the_panel(tmp_path):

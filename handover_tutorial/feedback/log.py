@@ -176,12 +176,25 @@ class FeedbackLog:
                         "written as the first line of a new log"
                     )
                 self._metadata = wanted
-                self._write({"kind": "header", "format": FORMAT, "version": VERSION, "metadata": wanted})
+                try:
+                    self._write({"kind": "header", "format": FORMAT, "version": VERSION, "metadata": wanted})
+                except RuntimeError:  # another process started this log at the same moment: read what it wrote
+                    self._reload()
+                    if self._metadata != wanted:
+                        raise ValueError(
+                            f"{self.path} was started at the same moment by another process, with other metadata: "
+                            f"{describe_differences(self._metadata or {}, wanted, 'in the log')}") from None
             elif wanted != self._metadata:
                 raise ValueError(f"{self.path} was started with other metadata: "
                                  f"{describe_differences(self._metadata, wanted, 'in the log')}")
 
     # -- reading ---------------------------------------------------------------------------------------------
+
+    def _reload(self) -> None:
+        """Forget what this object read and read the file again."""
+        self._metadata, self._episodes, self._episode_lines, self._feedback = None, {}, {}, []
+        self.recovered_torn_line, self.torn_bytes, self._size = False, b"", 0
+        self._load()
 
     def _load(self) -> None:
         with open(self.path, "rb") as f, _locked(f):

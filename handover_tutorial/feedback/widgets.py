@@ -215,6 +215,9 @@ class RatingPanel:
         self.finished = False
         #: Why the panel takes no answer now (finished, retired, or stopped by an error), or None.
         self.closed_reason: str | None = None
+        #: on_log_changed(error) -> the message to show when the log changed on disk under this panel (another
+        #: notebook writes to it); by default the log's own, which tells a script to open the log again.
+        self.on_log_changed: Callable[[RuntimeError], str] | None = None
 
         self.label = widgets.HTML(value="")
         self.label.add_class("handover-episode-label")
@@ -341,7 +344,12 @@ class RatingPanel:
                 skip=skip,
             )
         except (ValueError, RuntimeError) as exc:  # RuntimeError: the log changed on disk (another writer)
-            self.error.value = _error_html(f"not recorded: {exc}")
+            told = self.on_log_changed(exc) if isinstance(exc, RuntimeError) and self.on_log_changed else exc
+            self.error.value = _error_html(f"not recorded: {told}")
+            raise
+        except OSError as exc:  # a read-only log, a full disk: the answer is not in the log, and the panel says so
+            self.error.value = _error_html(f"not recorded: cannot write to the log {self.log.path} "
+                                           f"({exc.strerror or exc}); the same episode is still on show")
             raise
         self.error.value = ""
         said = describe(records)

@@ -13,6 +13,7 @@ joints and the finger joint, in that order); sensors and links use PyBullet's li
 from __future__ import annotations
 
 import hashlib
+import os
 import tempfile
 import xml.etree.ElementTree as ET
 from functools import cache
@@ -70,7 +71,7 @@ def robot_urdf() -> Path:
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
     path = Path(tempfile.gettempdir()) / f"handover_tutorial_robot_{digest}.urdf"
     if not path.exists():
-        tmp = path.with_suffix(f".{digest}.tmp")
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")  # one per process: workers that start together each write
         tmp.write_text(text)
         tmp.replace(path)
     return path
