@@ -311,6 +311,10 @@ def test_no_feedback_leaves_the_prior():
         (None, ([0, 1], [3.0, np.nan]), 1.0, 1.0, "rating values contain nan"),
         (None, ([0, 5], [3.0, 4.0]), 1.0, 1.0, "rating indices contains the index 5"),
         (None, ([0, 1], [3.0]), 1.0, 1.0, "same length"),
+        # (index, value) pairs: two of them would unpack as indices (0, 2) and values (1, 9) without a word.
+        (None, [(0, 2), (1, 9)], 1.0, 1.0, r"looks like a list of \(index, value\) pairs.*tuple\(zip\(\*pairs\)\)"),
+        (None, [(0, 2), (1, 9), (2, 4)], 1.0, 1.0, r"looks like a list of \(index, value\) pairs"),
+        (None, [], 1.0, 1.0, r"must be a pair \(indices \(M,\), values \(M,\)\) or None"),
         ([[0, 1]], None, 0.0, 1.0, "sigma_p = 0.0"),
         ([[0, 1]], None, 1.0, -2.0, "sigma_r = -2.0"),
         ([[0, 1]], None, None, 1.0, "sigma_p = None must be a finite number > 0"),
@@ -320,6 +324,13 @@ def test_no_feedback_leaves_the_prior():
 def test_malformed_feedback_is_rejected_by_name(prefs, ratings, sp, sr, match):
     with pytest.raises(ValueError, match=match):
         laplace_map(np.eye(3), prefs, ratings, sp, sr)
+
+
+def test_ratings_as_a_pair_of_lists_or_arrays_still_read_as_indices_and_values():
+    pairs = [(0, 2.0), (2, 9.0)]
+    expected = laplace_map(np.eye(3), None, (np.array([0, 2]), np.array([2.0, 9.0])), 1.0, 1.0).f
+    for given in (([0, 2], [2.0, 9.0]), [[0, 2], [2.0, 9.0]], tuple(zip(*pairs, strict=True))):
+        np.testing.assert_array_equal(laplace_map(np.eye(3), None, given, 1.0, 1.0).f, expected)
 
 
 def test_malformed_kernel_matrix_is_rejected():

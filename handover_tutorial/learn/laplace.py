@@ -102,10 +102,15 @@ def check_feedback(n_items: int, preferences, ratings) -> Feedback:
     if ratings is None:
         idx, val = np.zeros(0, dtype=np.intp), np.zeros(0)
     else:
+        pairs_hint = "; for a list of (index, value) pairs pass tuple(zip(*pairs))"
+        if isinstance(ratings, list) and ratings and all(isinstance(r, tuple) and len(r) == 2 for r in ratings):
+            # [(0, 7), (3, 9)] would unpack as indices (0, 7) and values (3, 9): refuse it rather than guess.
+            raise ValueError(f"ratings = {ratings!r:.80} looks like a list of (index, value) pairs; ratings must be "
+                             "a pair (indices (M,), values (M,))" + pairs_hint)
         try:
             idx_raw, val_raw = ratings
         except (TypeError, ValueError):
-            raise ValueError("ratings must be a pair (indices (M,), values (M,)) or None") from None
+            raise ValueError("ratings must be a pair (indices (M,), values (M,)) or None" + pairs_hint) from None
         idx_raw, val = np.asarray(idx_raw), np.asarray(val_raw, dtype=float)
         if idx_raw.ndim > 1 or val.ndim > 1 or idx_raw.size != val.size:
             raise ValueError(f"ratings need indices (M,) and values (M,) of the same length; got shapes "
