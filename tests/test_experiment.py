@@ -6,13 +6,13 @@ here a closed-form stand-in with the same outputs keeps the learning runs short.
 
 import json
 import math
-import multiprocessing
 import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from folder_support import held_by_another_process
 
 import handover_tutorial.experiment as experiment
 from handover_tutorial import params as P
@@ -33,7 +33,7 @@ from handover_tutorial.experiment import (
 from handover_tutorial.feedback.log import FeedbackLog
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, true_quality
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
-from handover_tutorial.files import LOCK_FILE, FolderInUse, only_writer
+from handover_tutorial.files import LOCK_FILE, FolderInUse
 from handover_tutorial.learn.gp import DEFAULT_BOUNDS
 from handover_tutorial.learn.loop import LoopSettings, TrialResult
 from handover_tutorial.learn.policy import LinearGaussianPolicy
@@ -515,23 +515,8 @@ def test_a_trial_whose_log_another_run_replaced_keeps_nothing(tmp_path):
 
 
 def test_a_second_experiment_on_a_held_folder_stops_before_it_writes(tmp_path):
-    context = multiprocessing.get_context("spawn")
-    ready, release = context.Event(), context.Event()
-    holder = context.Process(target=_hold_folder, args=(str(tmp_path), ready, release))
-    holder.start()
-    try:
-        assert ready.wait(60)
-        with pytest.raises(FolderInUse, match="another run is writing to"):
-            run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path))
-    finally:
-        release.set()
-        holder.join(60)
+    with held_by_another_process(tmp_path), pytest.raises(FolderInUse, match="another run is writing to"):
+        run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path))
     assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE]
     run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path))  # free again
     assert (tmp_path / "trial_seed0.json").exists()
-
-
-def _hold_folder(folder, ready, release):
-    with only_writer(folder):
-        ready.set()
-        release.wait(60)

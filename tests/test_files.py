@@ -1,9 +1,9 @@
 """Kept files are written whole or not at all; a file where a folder must be is named."""
 
-import multiprocessing
 import threading
 
 import pytest
+from folder_support import held_by_another_process
 
 from handover_tutorial.files import LOCK_FILE, FolderInUse, file_in_the_way, only_writer, write_whole
 
@@ -38,24 +38,11 @@ def test_file_in_the_way_names_the_nearest_existing_file(tmp_path):
     assert file_in_the_way(tmp_path) is None
 
 
-def _hold(folder, ready, release):
-    with only_writer(folder):
-        ready.set()
-        release.wait(60)
-
 
 def test_a_folder_held_by_one_process_is_refused_to_another_until_it_is_released(tmp_path):
-    context = multiprocessing.get_context("spawn")
-    ready, release = context.Event(), context.Event()
-    holder = context.Process(target=_hold, args=(str(tmp_path), ready, release))
-    holder.start()
-    try:
-        assert ready.wait(60)
-        with pytest.raises(FolderInUse, match=f"another run is writing to {tmp_path}"), only_writer(tmp_path):
-            pass
-    finally:
-        release.set()
-        holder.join(60)
+    with (held_by_another_process(tmp_path),
+          pytest.raises(FolderInUse, match=f"another run is writing to {tmp_path}"), only_writer(tmp_path)):
+        pass
     with only_writer(tmp_path), only_writer(tmp_path):  # free again; and within one process the hold nests
         pass
     assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE]

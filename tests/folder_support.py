@@ -1,0 +1,27 @@
+"""Another process that holds an output folder, for the tests of one run per folder (test_files, test_experiment)."""
+
+import multiprocessing
+from contextlib import contextmanager
+
+from handover_tutorial.files import only_writer
+
+
+def _hold(folder, ready, release):
+    with only_writer(folder):
+        ready.set()
+        release.wait(60)
+
+
+@contextmanager
+def held_by_another_process(folder):
+    """While the block runs, a fresh process holds ``folder`` (files.only_writer); it lets go when the block ends."""
+    context = multiprocessing.get_context("spawn")
+    ready, release = context.Event(), context.Event()
+    holder = context.Process(target=_hold, args=(str(folder), ready, release))
+    holder.start()
+    try:
+        assert ready.wait(60), "the other process did not take the folder"
+        yield
+    finally:
+        release.set()
+        holder.join(60)
