@@ -59,8 +59,9 @@ def _count(text: str) -> int:
     return _integer_at_least(text, 0)
 
 
-def _at_least_two(text: str) -> int:
-    return _integer_at_least(text, 2)
+def _samples(text: str) -> int:
+    # The policy over the 7 parameters and the hand speed: its new Σ needs 7 + 1 + 1 samples (LearningLoop).
+    return _integer_at_least(text, P.DIM + 2)
 
 
 def _positive_float(text: str) -> float:
@@ -166,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"episodes L before the first update (the paper's {paper.first_batch})")
     learn.add_argument("--batch", type=_positive_int, default=paper.batch,
                        help=f"episodes L before each later update ({paper.batch})")
-    learn.add_argument("--samples", type=_at_least_two, default=paper.n_artificial,
+    learn.add_argument("--samples", type=_samples, default=paper.n_artificial,
                        help=f"artificial samples Q per C-REPS update (the paper's {paper.n_artificial})")
     learn.add_argument("--epsilon", type=_positive_float, default=paper.epsilon,
                        help=f"the KL bound of each C-REPS update in nats (the paper's {paper.epsilon:g})")

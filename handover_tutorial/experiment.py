@@ -643,17 +643,27 @@ def format_table(summary: dict) -> str:
     if settings["epsilon"] != LoopSettings.epsilon:
         notes.append(f"epsilon = {settings['epsilon']:g} (the paper's: {LoopSettings.epsilon:g})")
     has_truth = summary["initial_true_quality"] is not None
+    # The curve's last point is the batch run with the policy of the update before the last: after one update no
+    # rated batch has run a learned policy, and "after learning" would be the initial policy again.
+    one_update = summary["settings"].get("updates") == 1
+    if one_update:
+        notes.append("one update: every rated batch ran the initial policy, so no rated figure shows learning "
+                     "(the learned policy runs only in the evaluation, --eval-episodes)")
+
+    def after(value: float) -> str:
+        return f"{'-' if one_update else format(value, '.2f'):>10}"
+
     lines = notes + [
         f"{'':<26}{'ours':>10}{'paper':>10}",
         f"{'expected latent reward':<26}{'':>10}{'':>10}",
         f"{'  initial policy':<26}{summary['initial_reward']:>10.2f}{summary['paper']['initial_reward']:>10.1f}",
-        f"{'  after learning':<26}{summary['final_reward']:>10.2f}{'~' + str(summary['paper']['final_reward']):>10}",
+        f"{'  after learning':<26}{after(summary['final_reward'])}{'~' + str(summary['paper']['final_reward']):>10}",
     ]
     if has_truth:
         lines += [
             f"{'true quality (rater)':<26}",
             f"{'  initial policy':<26}{summary['initial_true_quality']:>10.2f}{'-':>10}",
-            f"{'  after learning':<26}{summary['final_true_quality']:>10.2f}{'-':>10}",
+            f"{'  after learning':<26}{after(summary['final_true_quality'])}{'-':>10}",
         ]
     evaluation = summary.get("evaluation")
     if evaluation:
@@ -688,9 +698,10 @@ def format_table(summary: dict) -> str:
             f"  ours {ours_shift[k]:+5.1f}, paper {paper_shift[k]:+5.1f}"
         )
     n = summary["settings"]["trials"]
-    lines.append(f"expected latent reward rose in every one of {n} trials: "
-                 + _yes_or_count([t["expected_reward"] for t in summary["trials"]]))
-    if has_truth:
+    if not one_update:
+        lines.append(f"expected latent reward rose in every one of {n} trials: "
+                     + _yes_or_count([t["expected_reward"] for t in summary["trials"]]))
+    if has_truth and not one_update:
         lines.append(f"true quality rose in every one of {n} trials: "
                      + _yes_or_count([t["true_quality"] for t in summary["trials"]]))
     if evaluation:
@@ -699,10 +710,13 @@ def format_table(summary: dict) -> str:
                      + _yes_or_count([[start, t["learned_policy_evaluation"]["mean"]] for t in summary["trials"]]))
     goal = summary.get("goal")
     if goal:
-        counts = [("GP estimate", goal["expected_reward"]), ("newest batch's true quality", goal["true_quality"]),
+        counts = [("GP estimate", None if one_update else goal["expected_reward"]),
+                  ("newest batch's true quality", None if one_update else goal["true_quality"]),
                   ("learned policy evaluated", goal["learned_policy"])]
-        lines.append(f"trials that reached about 8 ({goal['threshold']:g} or more) after learning, of {n}: "
-                     + ", ".join(f"{name} {count}" for name, count in counts if count is not None))
+        counted = [f"{name} {count}" for name, count in counts if count is not None]
+        if counted:
+            lines.append(f"trials that reached about 8 ({goal['threshold']:g} or more) after learning, of {n}: "
+                         + ", ".join(counted))
     return "\n".join(lines)
 
 

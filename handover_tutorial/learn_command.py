@@ -102,6 +102,14 @@ class _InterruptFlag:
 
 def main(args: argparse.Namespace) -> int:
     """``python -m handover_tutorial learn``: run, write summary.json, logs and figures, print the table."""
+    try:  # settings that do not go together (an --epsilon the --samples cannot reach): one line, nothing written
+        settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
+                                n_artificial=args.samples, epsilon=args.epsilon,
+                                implied_preferences=args.implied_preferences,
+                                artificial_rewards=args.artificial_rewards)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     out = pathlib.Path(args.out)
     problem = _unusable_folder(out)
     if problem:
@@ -109,19 +117,15 @@ def main(args: argparse.Namespace) -> int:
         return 2
     try:
         with only_writer(out):  # held until the summary and the figures are written
-            return _run(args, out)
+            return _run(args, out, settings)
     except FolderInUse as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
 
 
-def _run(args: argparse.Namespace, out: pathlib.Path) -> int:
+def _run(args: argparse.Namespace, out: pathlib.Path, settings: LoopSettings) -> int:
     from tqdm import tqdm
 
-    settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
-                            n_artificial=args.samples, epsilon=args.epsilon,
-                            implied_preferences=args.implied_preferences,
-                            artificial_rewards=args.artificial_rewards)
     n_eval = args.eval_episodes
     seeds = [args.seed + k for k in range(args.trials)]
     reused = []

@@ -319,7 +319,8 @@ def test_learn_refuses_bad_numbers(tmp_path):
     (["--eval-episodes", "-1"], "-1 must be at least 0"),
     (["--eval-episodes", "many"], "'many' is not an integer"),
     (["--seed", "-3"], "argument --seed: -3 must be at least 0"),
-    (["--samples", "1"], "argument --samples: 1 must be at least 2"),
+    (["--samples", "8"], "argument --samples: 8 must be at least 9"),
+    (["--epsilon", "7"], "epsilon = 7.0 must be below ln Q = ln 20 = 3"),  # QUICK's 20 samples
     (["--out", " "], "argument --out: an empty name; give the folder to write to"),
 ])
 def test_learn_refuses_a_bad_epsilon_or_rater(args, message, tmp_path):

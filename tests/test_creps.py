@@ -11,6 +11,7 @@ from hypothesis.extra.numpy import arrays
 
 from handover_tutorial import params
 from handover_tutorial.learn.creps import (
+    MAX_ETA,
     creps_dual,
     creps_update,
     kl_to_uniform,
@@ -106,6 +107,22 @@ def test_huge_epsilon_puts_the_weight_on_the_best_sample():
     old_std = np.sqrt(np.diag(_unit_policy().Sigma))
     scaled = np.linalg.eigvalsh(new.Sigma / np.outer(old_std, old_std))
     assert scaled.min() == pytest.approx(1e-6, rel=1e-6)
+
+
+def test_a_baseline_that_fits_every_reward_leaves_the_weights_uniform():
+    # Two samples and the baseline [1, s]: V(s) fits both rewards exactly, the dual is flat in η, and the
+    # search ran η up to an overflow (a ValueError for η = inf) in about one case in a hundred.
+    pol = LinearGaussianPolicy.initial()
+    contexts = np.array([0.6153851114812539, 0.7870983074886834])
+    omegas = pol.sample(contexts[:, None], 0)
+    new, diag = creps_update(pol, contexts, omegas, np.array([7.52, 7.95]), 0.75)
+    assert np.isfinite(diag.eta) and diag.eta <= MAX_ETA
+    np.testing.assert_allclose(diag.weights, [0.5, 0.5], atol=1e-5)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        contexts = rng.uniform(0.1, 1.0, size=2)
+        _, diag = creps_update(pol, contexts, pol.sample(contexts[:, None], rng), rng.uniform(1, 10, size=2), 0.75)
+        assert np.isfinite(diag.eta) and abs(diag.kl) < 1e-6
 
 
 def test_tiny_epsilon_keeps_the_weights_nearly_uniform():

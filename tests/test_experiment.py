@@ -520,3 +520,16 @@ def test_a_second_experiment_on_a_held_folder_stops_before_it_writes(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE]
     run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path))  # free again
     assert (tmp_path / "trial_seed0.json").exists()
+
+
+def test_the_table_of_one_update_does_not_call_the_initial_policy_learned():
+    # After one update no rated batch has run a learned policy: the last point of the curve is the first.
+    summary = run_experiment(1, 1, seed=3, settings=SHORT, runner=synthetic_handover, evaluation_episodes=3)
+    table = format_table(summary)
+    assert "one update: every rated batch ran the initial policy" in table
+    after = [line for line in table.splitlines() if line.startswith("  after learning")]
+    assert len(after) == 2 and all(line.split()[2] == "-" for line in after)
+    assert "rose in every one" not in table
+    assert "learned policy evaluated better than the initial one" in table
+    assert "after learning, of 1: learned policy evaluated" in table
+    assert "one update" not in format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))

@@ -2,6 +2,7 @@
 
 import re
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from functools import partial
 
 import numpy as np
@@ -158,8 +159,25 @@ def test_bad_settings_are_refused():
         LoopSettings(artificial_rewards="median")
     with pytest.raises(ValueError, match="n_artificial = 1 must be at least 2"):
         LoopSettings(n_artificial=1)
+    # KL(weights || uniform) is at most ln Q: a bound at or beyond it put every update's weight on one sample.
+    with pytest.raises(ValueError, match=r"epsilon = 7.0 must be below ln Q = ln 500 = 6.21"):
+        LoopSettings(epsilon=7.0)
+    with pytest.raises(ValueError, match=r"epsilon = 0.75 must be below ln Q = ln 2 = 0.693"):
+        LoopSettings(n_artificial=2)
+    LoopSettings(n_artificial=3)  # ln 3 > 0.75
     with pytest.raises(ValueError, match="seed = -1 must be an integer >= 0"):
         LearningLoop(LinearGaussianPolicy.initial(), SETTINGS, seed=-1)
+
+
+def test_too_few_artificial_samples_for_the_policy_are_refused_before_any_episode():
+    # With Q ≤ d_ω + d_s the residuals of a + A s span fewer than d_ω directions: the new Σ collapsed to the
+    # covariance floor (a thousandth of the old spread) in all of them, and every later episode was the same.
+    settings = LoopSettings(n_artificial=8)
+    with pytest.raises(ValueError, match=r"n_artificial = 8 is too few for a policy over 7 parameters and 1 "
+                                         r"context\(s\).*from 9 samples on"):
+        LearningLoop(LinearGaussianPolicy.initial(), settings)
+    LearningLoop(LinearGaussianPolicy.initial(), replace(settings, n_artificial=9))
+    LearningLoop(toy_policy(), replace(settings, n_artificial=4))  # 2 parameters, 1 context
 
 
 def test_rewards_drawn_from_the_posterior_learn_the_toy_problem_too():

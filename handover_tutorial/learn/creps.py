@@ -133,8 +133,14 @@ def kl_to_uniform(weights: np.ndarray) -> float:
     return float(np.sum(nz * np.log(weights.size * nz)))
 
 
+#: The largest η the dual is searched over, in standardised reward units: the weights are uniform to ten digits
+#: long before. Where the baseline fits every reward exactly (as few samples as features) the dual is flat in η,
+#: and without a ceiling the search ran η up to an overflow.
+MAX_ETA = 1e10
+
+
 def solve_dual(rewards: np.ndarray, features: np.ndarray, epsilon: float, min_eta: float = 1e-6):
-    """Minimise the dual over η ≥ min_eta and θ. rewards: (Q,) (standardised); features: (Q, k).
+    """Minimise the dual over min_eta ≤ η ≤ :data:`MAX_ETA` and θ. rewards: (Q,) (standardised); features: (Q, k).
 
     Returns (eta, theta (k,), scipy OptimizeResult).
     """
@@ -148,7 +154,7 @@ def solve_dual(rewards: np.ndarray, features: np.ndarray, epsilon: float, min_et
         return g, np.concatenate([[eta * d_eta], d_theta])
 
     x0 = np.zeros(1 + k)  # η = 1: the standard deviation of standardised rewards
-    bounds = [(np.log(min_eta), None)] + [(None, None)] * k
+    bounds = [(np.log(min_eta), np.log(MAX_ETA))] + [(None, None)] * k
     result = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
                       options={"maxiter": 1000, "ftol": 1e-12, "gtol": 1e-8})
     return float(np.exp(result.x[0])), result.x[1:].copy(), result

@@ -89,6 +89,11 @@ class LoopSettings:
                              "against each other")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise ValueError(f"epsilon = {self.epsilon!r} must be a positive number")
+        if self.epsilon >= np.log(self.n_artificial):
+            raise ValueError(f"epsilon = {self.epsilon!r} must be below ln Q = ln {self.n_artificial} = "
+                             f"{np.log(self.n_artificial):.3g}: the weights of Q samples cannot spend more relative "
+                             "entropy than by putting all on one, and a bound they cannot reach collapses the policy "
+                             "onto one sample")
         if self.artificial_rewards not in ARTIFICIAL_REWARDS:
             raise ValueError(f"artificial_rewards = {self.artificial_rewards!r} is not one of "
                              f"{', '.join(ARTIFICIAL_REWARDS)}")
@@ -186,6 +191,12 @@ class LearningLoop:
         gp_factory: Callable[[], LatentRewardGP] | None = None,
     ):
         self.settings = settings or LoopSettings()
+        needed = policy.dim_omega + policy.dim_context + 1
+        if self.settings.n_artificial < needed:
+            raise ValueError(
+                f"n_artificial = {self.settings.n_artificial} is too few for a policy over {policy.dim_omega} "
+                f"parameters and {policy.dim_context} context(s): C-REPS fits a + A s to the samples, and the new Σ "
+                f"has all its directions only from {needed} samples on (with fewer it collapses)")
         self.policy = policy
         self.seed = params.validate_seed(seed)
         self.rng = np.random.default_rng(self.seed)
