@@ -41,10 +41,11 @@ def cannot_write_in(folder: str | os.PathLike) -> OSError | None:
 
 
 def write_whole(path: str | os.PathLike, write: Callable[[pathlib.Path], object]) -> None:
-    """Write ``path`` whole or not at all: ``write(part)`` writes the content to ``<path>.part`` beside it,
-    which then replaces ``path`` in one step (``os.replace``); each writer's part has its own name, so the last
-    of two writers of one file wins whole. A ``write`` that raises (a Ctrl-C included)
-    leaves the earlier ``path`` as it was and removes the part; a process killed half-way can leave the part."""
+    """Write ``path`` whole or not at all: ``write(part)`` writes the content to a part file beside it
+    (``<path>.<process>-<thread>.part``), which then replaces ``path`` in one step (``os.replace``). Each writer
+    has a part of its own, so of two writers of one file the last wins, whole. A ``write`` that raises (a Ctrl-C
+    included) leaves the earlier ``path`` as it was and removes the part; a process killed half-way can leave
+    the part."""
     path = pathlib.Path(path)
     # A part of its own for every writer (process and thread): two writers of one file cannot take each other's.
     part = path.with_name(f"{path.name}.{os.getpid()}-{threading.get_ident()}.part")
