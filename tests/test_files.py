@@ -1,4 +1,5 @@
-"""Kept files are written whole or not at all; a file where a folder must be is named."""
+"""Kept files are written whole or not at all; a file where a folder must be is named; one process at a time
+holds an output folder."""
 
 import threading
 
@@ -36,7 +37,6 @@ def test_file_in_the_way_names_the_nearest_existing_file(tmp_path):
     assert file_in_the_way(blocker) == blocker
     assert file_in_the_way(tmp_path / "new" / "run") is None
     assert file_in_the_way(tmp_path) is None
-
 
 
 def test_a_folder_held_by_one_process_is_refused_to_another_until_it_is_released(tmp_path):
