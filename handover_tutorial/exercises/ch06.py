@@ -158,8 +158,9 @@ def _check_newton_step(student: Callable, seed: int | None, n_cases: int) -> Non
                         "rating adds its own term to the gradient and to W, and `a[idx] += b` adds only one per "
                         "repeated index, where `np.add.at(a, idx, b)` adds them all.")
             else:
-                hint = ("this check runs your step with the package's probit_grad_hess, so the difference is in the "
-                        "step itself: the ratings' terms, the sign of the gradient, or the form of the step.")
+                hint = ("this check runs your step with the package's probit gradient and Hessian in place of your "
+                        "probit_grad_hess, so the difference is in the step itself: the ratings' terms, the sign of "
+                        "the gradient, or the form of the step.")
             raise AssertionError(f"{error}. Hint: {hint}") from None
     K, _, prefs, ratings, sigma_p, sigma_r, mean = _problem(check_rng(seed, 660), n_items=8)
     f = np.full(len(K), mean)
