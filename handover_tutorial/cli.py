@@ -20,7 +20,7 @@ from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 from handover_tutorial.files import cannot_write_in
-from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings
+from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings, fewest_artificial_samples
 
 EXIT_USAGE = 2
 
@@ -60,8 +60,8 @@ def _count(text: str) -> int:
 
 
 def _samples(text: str) -> int:
-    # The policy over the 7 parameters and the hand speed: its new Σ needs 7 + 1 + 1 samples (LearningLoop).
-    return _integer_at_least(text, P.DIM + 2)
+    # The policy over the 7 parameters and the hand speed (LearningLoop refuses fewer).
+    return _integer_at_least(text, fewest_artificial_samples(P.DIM, 1))
 
 
 def _positive_float(text: str) -> float:

@@ -24,6 +24,7 @@ import os
 import pathlib
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, replace
 from functools import partial
 
@@ -403,11 +404,10 @@ def run_experiment(
     if resume and out_dir is None:
         raise ValueError("resume = True needs out_dir, the folder of the earlier run")
     seeds = [seed + k for k in range(n_trials)]
-    if out_dir is None:
-        return _run_experiment(seeds, settings, record, executor, out_dir, runner, progress_queue, rater,
-                               evaluation_episodes, person, resume, initial_std)
-    pathlib.Path(out_dir).mkdir(parents=True, exist_ok=True)
-    with only_writer(out_dir):  # a second run on the same folder stops here, before it writes anything
+    if out_dir is not None:
+        pathlib.Path(out_dir).mkdir(parents=True, exist_ok=True)
+    # A second run on the same folder stops here, before it writes anything.
+    with nullcontext() if out_dir is None else only_writer(out_dir):
         return _run_experiment(seeds, settings, record, executor, out_dir, runner, progress_queue, rater,
                                evaluation_episodes, person, resume, initial_std)
 

@@ -366,8 +366,7 @@ class HumanLoopSession:
         if self._panel is None:
             from handover_tutorial.feedback.widgets import RatingPanel
 
-            self._panel = RatingPanel(self.log, on_answer=self._after_answer)
-            self._panel.on_log_changed = self._log_changed
+            self._panel = RatingPanel(self.log, on_answer=self._after_answer, on_log_changed=self._log_changed)
             if self.retired:
                 self.retire()
             elif self.current is None:

@@ -148,13 +148,7 @@ class FeedbackLog:
 
     def __init__(self, path: str | os.PathLike, *, create: bool = True, metadata: Mapping | None = None):
         self.path = Path(path)
-        self.recovered_torn_line = False
-        self.torn_bytes = b""
-        self._metadata: dict | None = None
-        self._episodes: dict[int, LoggedEpisode] = {}
-        self._episode_lines: dict[int, int] = {}
-        self._feedback: list[Record] = []
-        self._size = 0  # the file's length as this object last read or wrote it
+        self._forget()
         if not str(path).strip() or self.path.is_dir():
             raise ValueError(f"feedback log path {str(path)!r} is a folder, not a file; give the log's file name, "
                              "e.g. feedback_log.jsonl")
@@ -190,10 +184,19 @@ class FeedbackLog:
 
     # -- reading ---------------------------------------------------------------------------------------------
 
+    def _forget(self) -> None:
+        """The state of an object that has read nothing yet."""
+        self.recovered_torn_line = False
+        self.torn_bytes = b""
+        self._metadata: dict | None = None
+        self._episodes: dict[int, LoggedEpisode] = {}
+        self._episode_lines: dict[int, int] = {}
+        self._feedback: list[Record] = []
+        self._size = 0  # the file's length as this object last read or wrote it
+
     def _reload(self) -> None:
         """Forget what this object read and read the file again."""
-        self._metadata, self._episodes, self._episode_lines, self._feedback = None, {}, {}, []
-        self.recovered_torn_line, self.torn_bytes, self._size = False, b"", 0
+        self._forget()
         self._load()
 
     def _load(self) -> None:

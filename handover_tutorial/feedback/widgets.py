@@ -205,10 +205,12 @@ class RatingPanel:
     """An ipywidgets panel that rates one episode at a time; ``panel.widget`` is the box to display.
 
     log: where every answer goes (through :func:`rate`); on_answer(records) -> the next EpisodeView or None
-    (then the panel says it is finished); first: the view to show at once (or call :meth:`show` later).
+    (then the panel says it is finished); first: the view to show at once (or call :meth:`show` later);
+    on_log_changed(error) -> the message to show when another writer changed the log (see the attribute).
     """
 
-    def __init__(self, log: FeedbackLog, on_answer: OnAnswer | None = None, first: EpisodeView | None = None):
+    def __init__(self, log: FeedbackLog, on_answer: OnAnswer | None = None, first: EpisodeView | None = None, *,
+                 on_log_changed: Callable[[RuntimeError], str] | None = None):
         self.log = log
         self.on_answer = on_answer
         self.view: EpisodeView | None = None
@@ -217,7 +219,7 @@ class RatingPanel:
         self.closed_reason: str | None = None
         #: on_log_changed(error) -> the message to show when the log changed on disk under this panel (another
         #: notebook writes to it); by default the log's own, which tells a script to open the log again.
-        self.on_log_changed: Callable[[RuntimeError], str] | None = None
+        self.on_log_changed = on_log_changed
 
         self.label = widgets.HTML(value="")
         self.label.add_class("handover-episode-label")

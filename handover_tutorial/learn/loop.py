@@ -191,7 +191,7 @@ class LearningLoop:
         gp_factory: Callable[[], LatentRewardGP] | None = None,
     ):
         self.settings = settings or LoopSettings()
-        needed = policy.dim_omega + policy.dim_context + 1
+        needed = fewest_artificial_samples(policy.dim_omega, policy.dim_context)
         if self.settings.n_artificial < needed:
             raise ValueError(
                 f"n_artificial = {self.settings.n_artificial} is too few for a policy over {policy.dim_omega} "
@@ -449,6 +449,12 @@ def run_trial(
                 progress(loop.n_episodes, total)
         loop.update()
     return TrialResult(seed=seed, updates=loop.history, policy=loop.policy.to_dict(), episodes=episodes)
+
+
+def fewest_artificial_samples(dim_omega: int, dim_context: int) -> int:
+    """The smallest Q with which C-REPS's weighted fit of a + A s leaves residuals in every one of the dim_omega
+    directions, so that the new Σ keeps them all: dim_omega + dim_context + 1."""
+    return dim_omega + dim_context + 1
 
 
 def episode_seeds(seed: int, n_episodes: int) -> np.ndarray:
