@@ -18,10 +18,10 @@ from handover_tutorial import params
 #: Width and height of a rendered frame in pixels: the software renderer's cost grows with the area.
 FRAME_PIXELS_MIN = 16
 FRAME_PIXELS_MAX = 1920
-#: Rendered frames per simulated second: (0, FPS_MAX].
-FPS_MAX = 60.0
-#: A GIF stores its delays in hundredths of a second, so it cannot play faster than this (frames a second).
-GIF_FPS_MAX = 100.0
+#: Rendered frames per simulated second: (0, FPS_MAX]. A GIF stores its delays in whole hundredths of a second,
+#: and browsers show a delay under two hundredths as ten, so 50 frames a second is the fastest a replay plays at
+#: its true speed.
+FPS_MAX = 50.0
 
 
 def check_frame_size(width, height) -> tuple[int, int]:
@@ -53,11 +53,11 @@ def frames_to_gif(frames: Sequence[np.ndarray], fps: float = 15.0) -> bytes:
     """An endlessly looping animated GIF of ``frames``: (H, W, 3) uint8 RGB images, all the same size; fps in
     Hz.
 
-    Raises ValueError for no frames, a wrong shape or dtype, mixed sizes, or fps outside (0, 100].
+    Raises ValueError for no frames, a wrong shape or dtype, mixed sizes, or fps outside (0, FPS_MAX].
     """
     from PIL import Image
 
-    fps = check_fps(fps, GIF_FPS_MAX)
+    fps = check_fps(fps)
     if len(frames) == 0:
         raise ValueError("frames is empty: an animation needs at least one (H, W, 3) uint8 frame")
     first = np.asarray(frames[0])
@@ -72,8 +72,16 @@ def frames_to_gif(frames: Sequence[np.ndarray], fps: float = 15.0) -> bytes:
             raise ValueError(f"frame {i} has shape {frame.shape}, frame 0 has {first.shape}; all must match")
         images.append(Image.fromarray(frame, "RGB"))
     buffer = io.BytesIO()
-    # GIF delays are whole hundredths of a second; PIL rounds the millisecond value itself.
     images[0].save(
-        buffer, format="GIF", save_all=True, append_images=images[1:], duration=1000.0 / fps, loop=0
+        buffer, format="GIF", save_all=True, append_images=images[1:], duration=gif_delays(len(images), fps),
+        loop=0,
     )
     return buffer.getvalue()
+
+
+def gif_delays(n_frames: int, fps: float) -> list[int]:
+    """Each frame's delay in milliseconds, whole hundredths of a second as a GIF stores them, chosen so that frame
+    k ends at k/fps seconds to the nearest hundredth: 15 frames a second take 70, 60 and 70 ms in turn, and the
+    replay keeps the episode's pace (one delay of 1000/fps ms, cut to whole hundredths, would play it fast)."""
+    ends = np.rint(np.arange(1, n_frames + 1) * 100.0 / fps).astype(int)
+    return [10 * int(d) for d in np.diff(ends, prepend=0)]

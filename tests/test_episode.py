@@ -152,7 +152,7 @@ def test_replay_frames_show_the_recorded_motion_and_save_as_a_gif(episodes, tmp_
     with pytest.raises(ValueError, match="frame 1"):
         save_gif([frames[0], frames[0][:10]], path, fps=4)
     assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["episode.gif"]
-    with pytest.raises(ValueError, match=re.escape("in (0, 60]")):
+    with pytest.raises(ValueError, match=re.escape("in (0, 50]")):
         save_gif(frames, path, fps=90)
 
 

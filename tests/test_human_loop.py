@@ -187,7 +187,7 @@ def test_a_log_from_other_settings_is_refused(tmp_path):
                           ({"frame_size": (2000, 1500)}, "each must be a whole number in [16, 1920]"),
                           ({"frame_size": 320}, "frame_size = 320 must be (width, height)"),
                           ({"fps": -5}, "fps = -5 must be"), ({"fps": math.nan}, "fps = nan must be"),
-                          ({"fps": 90}, "in (0, 60]")):
+                          ({"fps": 90}, "in (0, 50]")):
         with pytest.raises(ValueError, match=re.escape(words)):
             make(tmp_path, name="fresh.jsonl", **kwargs)
         assert not (tmp_path / "fresh.jsonl").exists()

@@ -293,6 +293,26 @@ def test_gif_rejects_bad_frames():
         frames_to_gif(synthetic_frames(), fps=0)
 
 
+@pytest.mark.parametrize("fps", [8.0, 15.0, 30.0, 50.0])
+def test_gif_replay_keeps_the_episodes_pace(fps):
+    n = 22  # 1.47 s of episode at 15 frames a second
+    frames = [np.full((4, 4, 3), 10 * i, np.uint8) for i in range(n)]  # all different: none merged
+    with PILImage.open(io.BytesIO(frames_to_gif(frames, fps))) as gif:
+        delays = []
+        for k in range(gif.n_frames):
+            gif.seek(k)
+            delays.append(gif.info["duration"])
+    assert len(delays) == n
+    # each frame ends at k/fps to the nearest hundredth of a second, so the whole replay lasts n/fps
+    assert np.allclose(np.cumsum(delays), 1000.0 * np.arange(1, n + 1) / fps, atol=5.0 + 1e-9)
+    assert min(delays) >= 20  # browsers show shorter delays as 100 ms
+
+
+def test_gif_refuses_a_rate_it_cannot_play():
+    with pytest.raises(ValueError, match=r"fps = 60 must be .* in \(0, 50\]"):
+        frames_to_gif(synthetic_frames(), fps=60)
+
+
 def test_metrics_table_shows_missing_values_as_a_dash():
     metrics = Metrics(float("nan"), 50.0, 5.0, 200.0, float("nan"), "drop")  # premature slip unknown too
     table = metrics_table_html(metrics, 0.4)

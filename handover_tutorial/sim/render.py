@@ -34,7 +34,7 @@ def render_frames(
     """Images (H, W, 3) uint8 of the episode at ``fps`` frames per second of simulated time.
 
     episode: a recorded :class:`~handover_tutorial.sim.record.Episode`; width, height: pixels (16-1920,
-    :mod:`handover_tutorial.replay`); fps: frames per simulated second (0 < fps <= 60). Returns at least one
+    :mod:`handover_tutorial.replay`); fps: frames per simulated second (0 < fps <= 50). Returns at least one
     frame.
     """
     width, height = check_frame_size(width, height)
@@ -82,7 +82,7 @@ def _human_orn(episode: Episode, row: int):
 
 
 def save_gif(frames: list[np.ndarray], path, fps: float = 15.0) -> Path:
-    """Write frames (each (H, W, 3) uint8) as an animated GIF at ``fps`` frames a second (0 < fps <= 60),
+    """Write frames (each (H, W, 3) uint8) as an animated GIF at ``fps`` frames a second (0 < fps <= 50),
     whole or not at all; returns the path."""
     fps = check_fps(fps)
     path = Path(path)
