@@ -301,6 +301,20 @@ def _number(value, what: str, *, optional: bool = False) -> None:
         raise ValueError(f"{what} = {value!r} is not a finite number")
 
 
+def _check_evaluation(evaluation, n_episodes: int, what: str) -> None:
+    """A kept evaluation (:func:`evaluate_policy`'s result) of ``n_episodes`` episodes, with what the summary
+    reads of it; ValueError naming ``what`` and the entry if not."""
+    if not isinstance(evaluation, dict):
+        raise ValueError(f"{what} is missing")
+    if evaluation.get("n_episodes") != n_episodes:
+        raise ValueError(f"{what} has n_episodes = {evaluation.get('n_episodes')!r}, the run asks for {n_episodes}")
+    _number(evaluation.get("mean"), f"{what}'s mean")
+    _number(evaluation.get("sem"), f"{what}'s sem", optional=n_episodes == 1)
+    failures = evaluation.get("failures")
+    if isinstance(failures, bool) or not isinstance(failures, int) or not 0 <= failures <= n_episodes:
+        raise ValueError(f"{what} has failures = {failures!r}, not a count in [0, {n_episodes}]")
+
+
 def _checked_trial(trial: TrialResult, seed: int, record: dict) -> TrialResult:
     """The kept trial, if it holds what the summary reads: its seed, every update, the policy, the episodes."""
     settings = LoopSettings(**record["settings"])
@@ -317,9 +331,7 @@ def _checked_trial(trial: TrialResult, seed: int, record: dict) -> TrialResult:
     if len(trial.episodes) != settings.total_episodes:
         raise ValueError(f"it holds {len(trial.episodes)} of the {settings.total_episodes} episodes")
     if record["evaluation_episodes"]:
-        if not isinstance(trial.evaluation, dict):
-            raise ValueError("its learned policy's evaluation is missing")
-        _number(trial.evaluation.get("mean"), "the learned policy's evaluation mean")
+        _check_evaluation(trial.evaluation, record["evaluation_episodes"], "its learned policy's evaluation")
     return trial
 
 
@@ -348,7 +360,15 @@ def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResul
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"cannot reuse {path}: its trial is incomplete ({error}); delete it, or run without "
                              "resume") from None
-    initial = _read_kept(out_dir / INITIAL_EVALUATION_FILE, record) if record["evaluation_episodes"] else None
+    initial = None
+    if record["evaluation_episodes"]:
+        path = out_dir / INITIAL_EVALUATION_FILE
+        initial = _read_kept(path, record)
+        if initial is not None:
+            try:
+                _check_evaluation(initial, record["evaluation_episodes"], "its evaluation")
+            except ValueError as error:
+                raise ValueError(f"cannot reuse {path}: {error}; delete it, or run without resume") from None
     return trials, initial
 
 

@@ -20,6 +20,9 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
 from handover_tutorial.experiment import (
+    FEEDBACK_FILE,
+    INITIAL_EVALUATION_FILE,
+    RUNNING_SUFFIX,
     TRIAL_FILE,
     example_handovers,
     finished_results,
@@ -32,8 +35,9 @@ from handover_tutorial.files import FolderInUse, cannot_write_in, file_in_the_wa
 from handover_tutorial.learn.loop import LoopSettings
 
 
-def _unusable_folder(out: pathlib.Path) -> str | None:
-    """Why the command line cannot write its results to ``out`` (created if missing), or None if it can."""
+def _unusable_folder(out: pathlib.Path, seeds: list[int]) -> str | None:
+    """Why the command line cannot write the results of trials ``seeds`` to ``out`` (created if missing), or None
+    if it can."""
     blocking = file_in_the_way(out)
     if blocking is not None:
         return f"cannot write to {out}: {blocking} is a file, not a folder"
@@ -44,8 +48,18 @@ def _unusable_folder(out: pathlib.Path) -> str | None:
     error = cannot_write_in(out)
     if error is not None:
         return f"cannot write to the output folder {out}: {error.strerror or error}"
-    if (out / "summary.json").is_dir():
-        return f"{out / 'summary.json'} is a folder; the run writes its summary there"
+    from handover_tutorial.plots import FIGURE_FILES
+
+    outputs = {"summary.json": "its summary", INITIAL_EVALUATION_FILE: "the initial policy's evaluation"}
+    outputs.update({name: "a figure" for name in FIGURE_FILES})
+    for seed in seeds:
+        outputs[TRIAL_FILE.format(seed=seed)] = f"trial {seed}"
+        outputs[FEEDBACK_FILE.format(seed=seed)] = f"trial {seed}'s feedback log"
+        outputs[FEEDBACK_FILE.format(seed=seed) + RUNNING_SUFFIX] = f"trial {seed}'s feedback log as it grows"
+    for name, what in outputs.items():
+        if (out / name).is_dir():  # found before the trials run, not when their results are written
+            return (f"{out / name} is a folder; the run writes {what} there (move that folder away, or choose "
+                    "another --out)")
     return None
 
 
@@ -111,7 +125,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     out = pathlib.Path(args.out)
-    problem = _unusable_folder(out)
+    problem = _unusable_folder(out, [args.seed + k for k in range(args.trials)])
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2

@@ -245,6 +245,10 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
     return fig
 
 
+#: The figures :func:`save_experiment_figures` writes, by file name.
+FIGURE_FILES = ("learning_curve.png", "policy_parameters.png", "gp_length_scales.png", "handover_forces.png")
+
+
 def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples: Mapping | None = None) -> list:
     """Write learning_curve.png, policy_parameters.png, gp_length_scales.png (when the summary has the GP's
     hyperparameters) and handover_forces.png (with ``examples``) to ``out``; returns the paths written."""
@@ -255,6 +259,7 @@ def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples:
     written = []
 
     def save(fig, name):
+        assert name in FIGURE_FILES, name
         written.append(out / name)
         try:  # each figure whole or not at all, like the summary
             write_whole(written[-1], lambda part: fig.savefig(part, format="png", dpi=120, bbox_inches="tight"))

@@ -180,9 +180,15 @@ def test_learn_refuses_an_output_folder_it_cannot_use(tmp_path):
         result = run_cli("learn", "--trials", "1", "--out", str(out))
         assert result.returncode == 2 and "Traceback" not in result.stderr and words in result.stderr
     assert (tmp_path / "afile").read_text() == "kept"
-    (tmp_path / "run" / "summary.json").mkdir(parents=True)
-    result = run_cli("learn", "--trials", "1", "--out", str(tmp_path / "run"))
-    assert result.returncode == 2 and "summary.json is a folder" in result.stderr
+    # a folder where the run would write one of its files, found before any trial runs (not after all of them)
+    for name in ("summary.json", "learning_curve.png", "initial_evaluation.json", "trial_seed3.json",
+                 "feedback_seed3.jsonl", "feedback_seed3.jsonl.running"):
+        run = tmp_path / f"run_{name}"
+        (run / name).mkdir(parents=True)
+        result = run_cli("learn", "--trials", "2", "--seed", "2", "--out", str(run))
+        assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+        assert f"{name} is a folder; the run writes" in result.stderr
+        assert sorted(p.name for p in run.iterdir()) == [name]  # nothing written, not even a log
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="process groups and SIGINT are POSIX")

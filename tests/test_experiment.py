@@ -302,7 +302,11 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
                          (lambda r: r["updates"][1].update(expected_reward="abc"),
                           "update 2's expected_reward = 'abc' is not a finite number"),
                          (lambda r: r.update(episodes=r["episodes"][:-1]), "it holds 23 of the 24 episodes"),
-                         (lambda r: r.update(evaluation=None), "its learned policy's evaluation is missing")):
+                         (lambda r: r.update(evaluation=None), "its learned policy's evaluation is missing"),
+                         (lambda r: r["evaluation"].update(mean=math.nan),
+                          "its learned policy's evaluation's mean = nan is not a finite number"),
+                         (lambda r: r["evaluation"].update(n_episodes=2),
+                          "its learned policy's evaluation has n_episodes = 2, the run asks for 3")):
         spoilt = json.loads(json.dumps(broken))
         spoilt["result"]["updates"][0]["kl"] = 0.75
         spoil(spoilt["result"])
@@ -316,6 +320,21 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     with pytest.raises(ValueError, match=r"trial_seed9.json: it is not a result this package kept \(it has no "
                                          r"'made_with' entry\)"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
+    # The initial policy's kept evaluation is checked too (it was reused as it was, a NaN mean included).
+    spoilt = json.loads(json.dumps(broken))
+    spoilt["result"]["updates"][0]["kl"] = 0.75
+    (tmp_path / "trial_seed9.json").write_text(json.dumps(spoilt))
+    initial = (tmp_path / "initial_evaluation.json").read_text()
+    for spoil, words in ((lambda r: r.update(mean=math.nan), "its evaluation's mean = nan is not a finite number"),
+                         (lambda r: r.pop("n_episodes"), "its evaluation has n_episodes = None"),
+                         (lambda r: r.update(sem="x"), "its evaluation's sem = 'x' is not a finite number"),
+                         (lambda r: r.update(failures=4), "its evaluation has failures = 4, not a count in [0, 3]")):
+        spoilt_initial = json.loads(initial)
+        spoil(spoilt_initial["result"])
+        (tmp_path / "initial_evaluation.json").write_text(json.dumps(spoilt_initial))
+        with pytest.raises(ValueError, match=f"initial_evaluation.json: {re.escape(words)}.*delete it, or run"):
+            run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
+    (tmp_path / "initial_evaluation.json").write_text(initial)
     (tmp_path / "trial_seed9.json").write_text("{half a fi")
     with pytest.raises(ValueError, match="trial_seed9.json: it is not a result this package kept"):
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **kept)
