@@ -27,19 +27,24 @@ from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD
 def confidence_band(curves: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and a Student-t confidence band over trials.
 
-    curves: (n_trials, n_points). Returns (mean, low, high), each (n_points,); with one trial the band is empty
-    (low = high = mean), since a single trial says nothing about the spread.
+    curves: (n_trials, n_points); NaN marks a trial without a value at that point, and each point's band counts
+    the trials that have one. Returns (mean, low, high), each (n_points,); where only one trial has a value the
+    band is empty (low = high = mean), since a single trial says nothing about the spread (NaN where none has).
     """
     if P.as_real(level) is None or not 0.0 < P.as_real(level) < 1.0:
         raise ValueError(f"level = {level!r} must be a probability in (0, 1), e.g. 0.95 for a 95% band")
     curves = np.asarray(curves, dtype=float)
     if curves.ndim != 2 or curves.shape[0] < 1:
         raise ValueError(f"curves must be (n_trials, n_points) with at least one trial; got {curves.shape}")
-    mean = np.nanmean(curves, axis=0)
-    n = curves.shape[0]
-    if n < 2:
-        return mean, mean.copy(), mean.copy()
-    half = stats.t.ppf(0.5 + level / 2, df=n - 1) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(n)
+    n = np.sum(np.isfinite(curves), axis=0)
+    mean = np.full(curves.shape[1], np.nan)
+    half = np.zeros(curves.shape[1])
+    some, spread = n >= 1, n >= 2
+    mean[some] = np.nanmean(curves[:, some], axis=0)
+    if spread.any():
+        m = n[spread]
+        half[spread] = (stats.t.ppf(0.5 + level / 2, df=m - 1) * np.nanstd(curves[:, spread], axis=0, ddof=1)
+                        / np.sqrt(m))
     return mean, mean - half, mean + half
 
 
@@ -66,13 +71,20 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
     evaluation = summary.get("evaluation")
     if evaluation:
         # The initial policy ran the first batch; the learned one would run the batch after the last update.
+        # Bars: ±1.96 standard errors of the initial policy's episodes; the learned policies' 95% band over the
+        # trials, or with one trial its own episodes' ±1.96 standard errors.
         initial = evaluation["initial_policy"]
-        learned = np.array([[t["learned_policy_evaluation"]["mean"]] for t in trials])
-        mean, low, high = confidence_band(learned)
+        learned = [t["learned_policy_evaluation"] for t in trials]
         after = E[-1] + summary.get("settings", {}).get("batch", 0)
         ax.errorbar([E[0]], [initial["mean"]], yerr=[[1.96 * (initial["sem"] or 0.0)]], fmt="s", color="C2",
                     ms=5, capsize=3)
-        ax.errorbar([after], mean, yerr=[mean - low, high - mean], fmt="s", color="C2", ms=5, capsize=3,
+        if len(learned) == 1:
+            mean = np.array([learned[0]["mean"]])
+            yerr = [[1.96 * (learned[0].get("sem") or 0.0)]]
+        else:
+            mean, low, high = confidence_band(np.array([[e["mean"]] for e in learned]))
+            yerr = [mean - low, high - mean]
+        ax.errorbar([after], mean, yerr=yerr, fmt="s", color="C2", ms=5, capsize=3,
                     label=f"true quality on {evaluation['n_episodes']} unrated episodes: initial, learned")
     if paper:
         ax.axhline(summary.get("paper", {}).get("initial_reward", 6.8), color="grey", ls=":", lw=1)
@@ -80,7 +92,8 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
                    label="paper: 6.8 initial, ~8 learned")
     ax.set_xlabel("episodes used for the update, E")
     ax.set_ylabel("reward (1-10)")
-    ax.set_title(f"learning over {len(trials)} trial(s), mean and 95% band")
+    ax.set_title("learning in one trial" if len(trials) == 1 else
+                 f"learning over {len(trials)} trials, mean and 95% band")
     ax.legend(loc="lower right", fontsize=8)
     return ax.figure
 
@@ -114,12 +127,18 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
         if paper:
             ref = P.PAPER_LEARNED_MEAN[p.name] + speeds * P.PAPER_LEARNED_SLOPE[p.name]
             about = p.name in P.PAPER_LEARNED_APPROXIMATE  # "almost 100 N/m lower": no exact figure
-            ax.plot(speeds, ref, color="C3", ls=":", label="paper (about)" if about else "paper")
+            ax.plot(speeds, ref, color="C3", ls=(0, (1, 4)) if about else ":",  # sparser dots: approximate
+                    label="paper (about)" if about else "paper")
         ax.set_title(f"{p.name} [{p.unit}]", fontsize=9)
         ax.set_xlabel("hand speed s [m/s]", fontsize=8)
         ax.axhspan(p.low, p.high, color="0.95", zorder=-1, label="safe range (samples clipped to it)")
+    # One legend for all panels, in the eighth, empty one ("paper (about)" appears only on some panels).
+    entries = {}
+    for ax in axes[:-1]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(label, handle)
     axes[-1].axis("off")
-    axes[0].legend(fontsize=7)
+    axes[-1].legend(entries.values(), entries.keys(), loc="center", fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -251,11 +270,13 @@ FIGURE_FILES = ("learning_curve.png", "policy_parameters.png", "gp_length_scales
 
 def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples: Mapping | None = None) -> list:
     """Write learning_curve.png, policy_parameters.png, gp_length_scales.png (when the summary has the GP's
-    hyperparameters) and handover_forces.png (with ``examples``) to ``out``; returns the paths written."""
+    hyperparameters) and handover_forces.png (with ``examples``) to ``out`` (created if missing); returns the paths
+    written."""
     from handover_tutorial.experiment import check_summary
 
     check_summary(summary)
     out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     written = []
 
     def save(fig, name):

@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from folder_support import held_by_another_process
+from scipy import stats
 
 import handover_tutorial.experiment as experiment
 from handover_tutorial import params as P
@@ -196,6 +197,16 @@ def test_the_experiment_evaluates_the_initial_and_every_learned_policy():
 
     ax = plots.learning_curve(summary).axes[0]
     assert any("10 unrated episodes" in t.get_text() for t in ax.get_legend().get_texts())
+    # One trial: no band over trials, so its learned policy's bar is its own episodes' ±1.96 s.e., as the
+    # initial policy's is; one evaluation episode has none.
+    one = run_experiment(1, 2, seed=30, settings=SHORT, runner=synthetic_handover, evaluation_episodes=4)
+    ax = plots.learning_curve(one).axes[0]
+    assert ax.get_title() == "learning in one trial"
+    bars = [c for c in ax.containers if c.get_label().startswith("true quality on 4")]
+    (bar,) = bars
+    segment = bar.lines[2][0].get_segments()[0]
+    e = one["trials"][0]["learned_policy_evaluation"]
+    np.testing.assert_allclose([segment[0][1], segment[1][1]], e["mean"] + 1.96 * e["sem"] * np.array([-1, 1]))
     plots.learning_curve(single)  # draws without an error bar
     # Without it (the default of the Python function), the summary says so and the table has no such rows.
     plain = run_experiment(1, 2, seed=30, settings=SHORT, runner=synthetic_handover)
@@ -436,6 +447,15 @@ def test_confidence_band():
     np.testing.assert_allclose(mean - low, half)
     single = confidence_band(np.array([[1.0, 2.0]]))
     np.testing.assert_allclose(single[1], single[2])
+    # A trial without a value at a point (NaN) does not count there: the band is that of the trials that have one.
+    curves = np.array([[2.0, 1.0, np.nan], [3.0, np.nan, np.nan], [np.nan, 5.0, np.nan], [5.0, 7.0, 4.0],
+                       [6.0, 8.0, np.nan]])
+    mean, low, high = confidence_band(curves)
+    for j in range(2):
+        values = curves[:, j][np.isfinite(curves[:, j])]
+        half = stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / math.sqrt(len(values))
+        np.testing.assert_allclose([mean[j], low[j], high[j]], values.mean() + np.array([0.0, -half, half]))
+    assert mean[2] == low[2] == high[2] == 4.0  # one trial: no band, as for a single trial
     with pytest.raises(ValueError, match="n_trials"):
         confidence_band(np.array([1.0, 2.0]))
 

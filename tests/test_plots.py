@@ -113,8 +113,11 @@ def test_policy_parameters_draws_the_means_against_speed_and_each_safe_range():
     low, high = ax.transData.inverted().transform([[0, ys.min()], [0, ys.max()]])[:, 1]
     assert low == pytest.approx(P.parameter("finger_slope").low, abs=1e-6)
     assert high == pytest.approx(P.parameter("finger_slope").high, abs=1e-6)
-    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    assert "safe range (samples clipped to it)" in legend
+    # One legend, in the empty eighth panel, names every kind of line, the approximate paper figures included.
+    (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    assert legend.axes is fig.axes[-1]
+    assert [t.get_text() for t in legend.get_texts()] == [
+        "initial", "learned (mean of trials)", "paper", "safe range (samples clipped to it)", "paper (about)"]
     plt.close(fig)
 
 
