@@ -23,7 +23,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from handover_tutorial.files import file_in_the_way, write_whole
+from handover_tutorial.files import cannot_write_in, file_in_the_way, write_whole
 
 #: Environment variables that pin numpy's BLAS (and OpenMP) to one thread in the kernel.
 ONE_THREAD = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
@@ -84,12 +84,12 @@ def execute_chapter(path: Path, test_mode: bool = False, timeout: int = CELL_TIM
     """Execute one chapter notebook in a temporary copy of its folder and return the executed notebook.
 
     path: the chapter's .ipynb; test_mode: run the short settings (HANDOVER_TUTORIAL_TEST=1); timeout: seconds
-    per cell. A failing cell does not raise: the error text comes back in ``error`` and the notebook holds the
-    outputs up to the failure.
+    per cell. A failing cell, a cell that runs out of time and a kernel that dies do not raise: the error text
+    comes back in ``error`` and the notebook holds the outputs up to the failure.
     """
     import nbformat
     from nbclient import NotebookClient
-    from nbclient.exceptions import CellExecutionError
+    from nbclient.exceptions import CellExecutionError, CellTimeoutError, DeadKernelError
 
     path = Path(path)
     notebook = nbformat.read(path, as_version=4)
@@ -108,6 +108,10 @@ def execute_chapter(path: Path, test_mode: bool = False, timeout: int = CELL_TIM
             client.execute(env=kernel_environment(test_mode))
         except CellExecutionError as exc:
             error = str(exc)
+        except CellTimeoutError as exc:
+            error = f"a cell ran longer than {timeout} s: {exc}"
+        except DeadKernelError as exc:
+            error = f"the kernel died (out of memory, or a crash in compiled code): {exc}"
     return ExecutedChapter(path.stem, notebook, error)
 
 
@@ -155,15 +159,29 @@ def build(
     import nbformat
 
     paths = chapter_notebooks(root, names)
+    if not str(outdir).strip():
+        raise ValueError("outdir is empty: name the folder the book goes to, e.g. build/book")
     outdir = Path(outdir)
+    # All said before the chapters run for minutes.
     blocking = file_in_the_way(outdir)
-    if blocking is not None:  # said before the chapters run for minutes
+    if blocking is not None:
         raise ValueError(f"outdir = {str(outdir)!r} cannot be a folder: {str(blocking)!r} is a file")
-    outdir.mkdir(parents=True, exist_ok=True)
+    for path in paths:
+        if (outdir / path.name).resolve() == path.resolve():
+            raise ValueError(f"outdir = {str(outdir)!r} is the folder of chapter {path.parent.name}: the executed "
+                             "notebook would replace the chapter itself; choose another folder, e.g. build/book")
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"outdir = {str(outdir)!r} cannot be created: {error.strerror or error}") from None
+    unwritable = cannot_write_in(outdir)
+    if unwritable is not None:
+        raise ValueError(f"outdir = {str(outdir)!r} takes no new file: {unwritable.strerror or unwritable}")
     with ThreadPoolExecutor(max_workers=workers) as pool:
         chapters = list(pool.map(lambda p: execute_chapter(p, test_mode=test_mode), paths))
     for chapter in chapters:
-        nbformat.write(chapter.notebook, outdir / f"{chapter.name}.ipynb")
+        write_whole(outdir / f"{chapter.name}.ipynb",
+                    lambda part, notebook=chapter.notebook: nbformat.write(notebook, part))
         if html_pages:
             page = render_html(chapter.notebook)
             write_whole(outdir / f"{chapter.name}.html",
@@ -176,7 +194,7 @@ def build(
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m handover_tutorial.book OUTDIR [--chapters ...] [--test-mode] [--workers N]``."""
     parser = argparse.ArgumentParser(prog="python -m handover_tutorial.book", description=__doc__.split("\n")[0])
-    parser.add_argument("outdir", type=Path, help="where the HTML pages and executed notebooks go")
+    parser.add_argument("outdir", help="where the HTML pages and executed notebooks go")
     parser.add_argument("--chapters", nargs="+", default=None, help="chapter folders, e.g. 07_creps")
     parser.add_argument("--test-mode", action="store_true", help="short settings (HANDOVER_TUTORIAL_TEST=1)")
     parser.add_argument("--workers", type=int, default=1, help="chapters executed side by side")
@@ -186,6 +204,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         chapters = build(args.outdir, args.chapters, args.test_mode, args.workers, not args.no_html)
     except ValueError as error:
         parser.error(str(error))
+    except OSError as error:  # the folder stopped taking files while the chapters ran (a full disk, say)
+        print(f"error: cannot write the book to {args.outdir}: {error}", file=sys.stderr)
+        return 1
     failed = [chapter for chapter in chapters if chapter.error is not None]
     for chapter in chapters:
         print(f"{chapter.name}: {'ok' if chapter.error is None else 'FAILED'}")

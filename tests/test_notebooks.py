@@ -203,6 +203,39 @@ def test_the_book_names_a_file_in_the_way_before_any_chapter_runs(tmp_path):
     assert (tmp_path / "taken").read_text() == "not a folder"
 
 
+def test_the_book_refuses_an_output_folder_it_cannot_use_before_any_chapter_runs(tmp_path):
+    chapter = CHAPTERS[0]
+    before = chapter.read_bytes()
+    for outdir, words in (("", "outdir is empty"),
+                          (str(chapter.parent), "is the folder of chapter " + chapter.parent.name),
+                          ("/proc/book", "cannot be created")):
+        result = subprocess.run([sys.executable, "-m", "handover_tutorial.book", outdir, "--chapters",
+                                 chapter.parent.name], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2 and "Traceback" not in result.stderr and words in result.stderr, result.stderr
+    assert chapter.read_bytes() == before  # the committed chapter is never replaced
+
+
+def test_a_chapter_whose_kernel_dies_is_marked_failed_and_the_others_are_written(tmp_path):
+    import nbformat
+
+    root = tmp_path / "notebooks"
+    for name, source in (("01_fine", "print(6 * 7)"), ("02_dies", "import os\nos._exit(1)")):
+        (root / name).mkdir(parents=True)
+        nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(source)]),
+                       root / name / f"{name}.ipynb")
+    # In a process of its own, as the book runs (the kernel client leaves its event loop to the process's end).
+    script = (f"from handover_tutorial.book import build\n"
+              f"for c in build({str(tmp_path / 'book')!r}, root={str(root)!r}, html_pages=False):\n"
+              f"    print(c.name, c.error)\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    fine, dies = result.stdout.splitlines()[-2:]
+    assert fine == "01_fine None" and dies.startswith("02_dies the kernel died")
+    assert sorted(p.name for p in (tmp_path / "book").iterdir()) == ["01_fine.ipynb", "02_dies.ipynb"]
+    outputs = nbformat.read(tmp_path / "book" / "01_fine.ipynb", as_version=4).cells[0].outputs
+    assert outputs[0]["text"] == "42\n"
+
+
 def test_the_book_renders_a_chapter_and_an_index_that_marks_a_failure(tmp_path):
     import nbformat
 
