@@ -49,6 +49,7 @@ bench: install
 	OMP_NUM_THREADS=1 $(PY) bench/fidelity.py
 	OMP_NUM_THREADS=1 $(PY) bench/rater_calibration.py
 	OMP_NUM_THREADS=1 $(PY) bench/gp.py
+	OMP_NUM_THREADS=1 $(PY) bench/evidence_memory.py
 	OMP_NUM_THREADS=1 $(PY) bench/creps.py
 	OMP_NUM_THREADS=1 $(PY) bench/trial.py
 	OMP_NUM_THREADS=1 $(PY) bench/policies.py

@@ -173,7 +173,9 @@ def test_uniform_weights_give_ordinary_least_squares():
     a, A, Sigma = weighted_ml(s, omegas, np.full(q, 1 / q), ridge=0.0)
     np.testing.assert_allclose(a, coef[0], rtol=1e-10)
     np.testing.assert_allclose(A, coef[1:].T, rtol=1e-10)
-    # The unbiased weighting correction turns 1/Q into 1/(Q - 1) for uniform weights.
+    # The weighting correction 1/(1 − Σp²) turns 1/Q into 1/(Q − 1) for uniform weights. It would be unbiased
+    # about a weighted mean; residuals of a fit of 1 + d_s coefficients would need 1/(Q − 2) here, which at the
+    # loop's Q = 500 differs by 0.2%.
     np.testing.assert_allclose(Sigma, residuals.T @ residuals / (q - 1), rtol=1e-10)
     # Through the whole update: a constant reward carries no preference, so the update is that same fit.
     pol = LinearGaussianPolicy(np.zeros(3), np.zeros((3, 1)), np.eye(3))

@@ -262,6 +262,31 @@ def test_evidence_gradient_matches_finite_differences():
         assert grad[j] == pytest.approx(numeric, rel=1e-4, abs=1e-6)
 
 
+@pytest.mark.parametrize("dense", [False, True])
+def test_many_preferences_give_the_same_evidence_gradient_from_the_posterior_covariance(monkeypatch, dense):
+    # Beyond PAIR_COLUMNS_MAX entries the preferences' posterior variances come from the (E, E) posterior
+    # covariance instead of a (rows, preferences) array; the gradient is the same to rounding, in both forms
+    # of W's factor (rows per preference, and the compressed one when there are more rows than items).
+    from handover_tutorial.learn import laplace
+
+    _, X, _, prefs, ratings = _smooth_task(15, seed=9)
+    if dense:  # every two rated items a point or more apart: many more rows than items
+        values = ratings[1]
+        better, worse = np.nonzero(values[:, None] - values[None, :] >= 1)
+        prefs = np.vstack([prefs, np.column_stack([ratings[0][better], ratings[0][worse]])])
+    else:  # fewer rows than items
+        prefs, ratings = prefs[:6], (ratings[0][:4], ratings[1][:4])
+    K0, dK = se_ard_grad(X, np.array([0.4, 0.9]), 3.0)
+    K = K0 + 1e-6 * np.eye(len(X))
+    res = laplace_map(K, prefs, ratings, 0.6, 0.7, 5.5, tol=1e-13)
+    assert (res.w_factor.dense is not None) == dense
+    by_columns = laplace_log_evidence(K, res, dK)
+    monkeypatch.setattr(laplace, "PAIR_COLUMNS_MAX", 0)
+    from_covariance = laplace_log_evidence(K, res, dK)
+    assert from_covariance[0] == by_columns[0]
+    np.testing.assert_allclose(from_covariance[1], by_columns[1], rtol=1e-9, atol=1e-12)
+
+
 def test_fit_recovers_the_true_reward_ordering():
     _, X, f_true, prefs, ratings = _smooth_task(80, seed=10)
     gp = LatentRewardGP(mean="ratings").fit(X, prefs, ratings, n_restarts=2, seed=0)

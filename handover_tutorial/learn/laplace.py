@@ -392,6 +392,13 @@ def _solve_start(K: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.zeros_like(r)
 
 
+#: Above this many entries (preferences × rows of G) the evidence gradient takes the preferences' posterior
+#: variances from one (E, E) matrix instead of a (rows, preferences) one: the same values to rounding, and a
+#: memory that does not grow with the number of preferences (``bench/evidence_memory.py``: 18 MB instead of
+#: 387 MB for 26,000 implied preferences over 600 rated episodes). The experiment's feedback stays far below.
+PAIR_COLUMNS_MAX = 2**22
+
+
 def laplace_log_evidence(K, result: LaplaceResult, dK=None):
     """The Laplace approximation of log p(D | θ) and, if dK is given, its gradient.
 
@@ -426,8 +433,12 @@ def laplace_log_evidence(K, result: LaplaceResult, dK=None):
         return K @ x - V.T @ (V @ x)
 
     # Posterior variance of each preference's difference f_b − f_w, and of each rated item.
-    Vd = V[:, better] - V[:, worse]
-    var_pair = K[better, better] + K[worse, worse] - 2.0 * K[better, worse] - np.sum(Vd**2, axis=0)
+    if len(better) * P <= PAIR_COLUMNS_MAX:
+        Vd = V[:, better] - V[:, worse]
+        var_pair = K[better, better] + K[worse, worse] - 2.0 * K[better, worse] - np.sum(Vd**2, axis=0)
+    else:  # many preferences (implied ones, say): read them off the (E, E) posterior covariance instead
+        S = K - V.T @ V
+        var_pair = S[better, better] + S[worse, worse] - 2.0 * S[better, worse]
     var_item = np.diag(K) - np.sum(V**2, axis=0)
     _, h, dh = probit_curvature(r.z)
     # s2 = ∂(−½ log|B|)/∂f̂: W's preference weights c_i = h(z_i)/(2σ_p²) move with z_i = (f_b − f_w)/(√2σ_p).
