@@ -44,6 +44,9 @@ def chapter_notebooks(root: Path | None = None, names: Sequence[str] | None = No
     the chapters there are.
     """
     root = notebooks_dir() if root is None else Path(root)
+    if not root.is_dir():
+        raise ValueError(f"no chapters: {str(root)!r} is not a folder (the book is built from the notebooks/ folder "
+                         "of a source checkout; name it with --notebooks DIR)")
     found = sorted(
         folder / f"{folder.name}.ipynb"
         for folder in root.iterdir()
@@ -192,16 +195,20 @@ def build(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m handover_tutorial.book OUTDIR [--chapters ...] [--test-mode] [--workers N]``."""
+    """Command line: ``python -m handover_tutorial.book OUTDIR [--chapters ...] [--test-mode] [--workers N]
+    [--no-html] [--notebooks DIR]``."""
     parser = argparse.ArgumentParser(prog="python -m handover_tutorial.book", description=__doc__.split("\n")[0])
     parser.add_argument("outdir", help="where the HTML pages and executed notebooks go")
     parser.add_argument("--chapters", nargs="+", default=None, help="chapter folders, e.g. 07_creps")
     parser.add_argument("--test-mode", action="store_true", help="short settings (HANDOVER_TUTORIAL_TEST=1)")
     parser.add_argument("--workers", type=int, default=1, help="chapters executed side by side")
     parser.add_argument("--no-html", action="store_true", help="write only the executed notebooks")
+    parser.add_argument("--notebooks", default=None, metavar="DIR",
+                        help="the folder of the chapter folders (default: notebooks/ beside the package)")
     args = parser.parse_args(argv)
     try:
-        chapters = build(args.outdir, args.chapters, args.test_mode, args.workers, not args.no_html)
+        chapters = build(args.outdir, args.chapters, args.test_mode, args.workers, not args.no_html,
+                         root=args.notebooks)
     except ValueError as error:
         parser.error(str(error))
     except OSError as error:  # the folder stopped taking files while the chapters ran (a full disk, say)

@@ -213,6 +213,12 @@ def test_the_book_refuses_an_output_folder_it_cannot_use_before_any_chapter_runs
                                  chapter.parent.name], capture_output=True, text=True, timeout=120)
         assert result.returncode == 2 and "Traceback" not in result.stderr and words in result.stderr, result.stderr
     assert chapter.read_bytes() == before  # the committed chapter is never replaced
+    # Installed from a wheel there is no notebooks/ beside the package: the book says so, and takes --notebooks.
+    result = subprocess.run([sys.executable, "-m", "handover_tutorial.book", str(tmp_path / "book"), "--notebooks",
+                             str(tmp_path / "nowhere")], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"no chapters: '{tmp_path / 'nowhere'}' is not a folder" in result.stderr
+    assert not (tmp_path / "book").exists()
 
 
 def test_a_chapter_whose_kernel_dies_is_marked_failed_and_the_others_are_written(tmp_path):

@@ -1,7 +1,9 @@
 """The PyBullet world, the robot under torque control, the wrist sensor and the friction grasp."""
 
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -58,6 +60,25 @@ def test_urdfs_are_found_and_unknown_names_are_refused():
         assert urdf_path(name).is_file()
     with pytest.raises(ValueError, match="nothing.urdf.*bottle.urdf"):
         urdf_path("nothing.urdf")
+
+
+def test_an_installed_package_finds_and_lists_its_own_urdfs(tmp_path):
+    # As a wheel lays it out: the URDFs inside the package (handover_tutorial/urdf/), no source tree around it.
+    import shutil
+
+    import handover_tutorial
+
+    package = Path(handover_tutorial.__file__).parent
+    shutil.copytree(package, tmp_path / "handover_tutorial", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(package.parent / "urdf", tmp_path / "handover_tutorial" / "urdf")
+    script = ("from handover_tutorial.sim.bullet import urdf_path\n"
+              "print(urdf_path('bottle.urdf'))\n"
+              "try:\n    urdf_path('nothing.urdf')\nexcept ValueError as error:\n    print(error)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": str(tmp_path)}, check=True).stdout.splitlines()
+    assert out[0] == str(tmp_path / "handover_tutorial" / "urdf" / "bottle.urdf")
+    assert out[1] == ("no URDF named 'nothing.urdf'; the project's URDFs are: bottle.urdf, human_hand.urdf, "
+                      "robotiq_hand.urdf, table.urdf")
 
 
 def test_importing_the_simulator_keeps_stdout_clean():

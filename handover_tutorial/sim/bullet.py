@@ -56,14 +56,18 @@ def urdf_path(name: str) -> Path:
     Looks in the installed package ``handover_tutorial.urdf`` first (a wheel carries ``urdf/`` there), then in
     ``urdf/`` at the top of the source tree. Raises ValueError for a name that is in neither.
     """
+    known: set[str] = set()
     try:
-        candidate = resources.files("handover_tutorial.urdf").joinpath(name)
+        installed = resources.files("handover_tutorial.urdf")
+        candidate = installed.joinpath(name)
         if candidate.is_file():
             return Path(str(candidate))
+        known.update(p.name for p in installed.iterdir() if p.name.endswith(".urdf"))
     except (ModuleNotFoundError, TypeError):
         pass
-    repo = Path(__file__).resolve().parents[2] / "urdf" / name
-    if repo.is_file():
-        return repo
-    known = sorted(p.name for p in (Path(__file__).resolve().parents[2] / "urdf").glob("*.urdf"))
-    raise ValueError(f"no URDF named {name!r}; the project's URDFs are: {', '.join(known) or '(none found)'}")
+    source = Path(__file__).resolve().parents[2] / "urdf"
+    if (source / name).is_file():
+        return source / name
+    known.update(p.name for p in source.glob("*.urdf"))
+    raise ValueError(f"no URDF named {name!r}; the project's URDFs are: "
+                     f"{', '.join(sorted(known)) or '(none found: the package is installed without its urdf/ folder)'}")
