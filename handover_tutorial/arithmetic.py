@@ -18,6 +18,8 @@ is small, so the cost in speed is small too. Nothing is changed:
 - when numpy was imported first (too late: the libraries have chosen already; a RuntimeWarning says so);
 - when you set either variable yourself (yours wins);
 - on CPUs without AVX2 and FMA, or that are not x86-64 (their arithmetic differs anyway);
+- outside Linux, where no ``/proc/cpuinfo`` tells which flags the CPU has before numpy is imported (other
+  builds of pybullet and numpy there round differently in any case);
 - when ``HANDOVER_TUTORIAL_NATIVE_ARITHMETIC=1`` asks for each CPU's own fastest code.
 
 :func:`describe` says what is in force; the experiment's summary, every benchmark and ``episode --json`` record
@@ -72,8 +74,11 @@ def _pin() -> str:
         return f"not pinned: {OPT_OUT} is set"
     if platform.machine().lower() not in {"x86_64", "amd64"}:
         return f"not pinned: a {platform.machine()} CPU"
-    if not {"avx2", "fma"} <= _cpu_flags():
-        return "not pinned: the CPU lacks AVX2 or FMA (or does not list its flags)"
+    flags = _cpu_flags()
+    if not flags:  # Windows and macOS: no /proc/cpuinfo to read the flags from before numpy is imported
+        return "not pinned: no /proc/cpuinfo lists the CPU's flags (the pinning is made on Linux only)"
+    if not {"avx2", "fma"} <= flags:
+        return "not pinned: the CPU lacks AVX2 or FMA"
     if "numpy" in sys.modules:
         if "OPENBLAS_CORETYPE" not in os.environ:  # the one choice that matters on every numpy: say it was missed
             warnings.warn(LATE_WARNING, RuntimeWarning, stacklevel=3)

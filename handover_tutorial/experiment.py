@@ -261,7 +261,7 @@ def made_with(settings: LoopSettings, rater: str = "noisy", person: str = "varie
 def _keep(path: pathlib.Path, record: dict, content: dict) -> None:
     # Written whole or not at all: a run stopped mid-write leaves no half file behind.
     text = json.dumps({"made_with": record, "result": content})
-    write_whole(path, lambda part: part.write_text(text))
+    write_whole(path, lambda part: part.write_text(text, encoding="utf-8"))
 
 
 def _with_later_defaults(kept):
@@ -277,7 +277,7 @@ def _read_kept(path: pathlib.Path, record: dict):
     if not path.exists():
         return None
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
         kept, content = data["made_with"], data["result"]
         if not (isinstance(kept, dict) and isinstance(content, dict)):
             raise TypeError("its record or its result is not a JSON object")

@@ -66,7 +66,7 @@ def _unusable_folder(out: pathlib.Path, seeds: list[int]) -> str | None:
 def _summary_seeds(path: pathlib.Path) -> list[int] | None:
     """The trial seeds of the summary an earlier run left at ``path``, or None when there is none to read."""
     try:
-        return [int(t["seed"]) for t in json.loads(path.read_text())["trials"]]
+        return [int(t["seed"]) for t in json.loads(path.read_text(encoding="utf-8"))["trials"]]
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
@@ -219,7 +219,7 @@ def _run(args: argparse.Namespace, out: pathlib.Path, settings: LoopSettings) ->
               "on from them", file=sys.stderr)
         return 1
     text = json.dumps(summary, indent=1)
-    write_whole(out / "summary.json", lambda part: part.write_text(text))
+    write_whole(out / "summary.json", lambda part: part.write_text(text, encoding="utf-8"))
     from handover_tutorial import plots
 
     plots.save_experiment_figures(summary, out, examples=example_handovers(summary))

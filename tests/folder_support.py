@@ -1,9 +1,16 @@
 """Another process that holds an output folder, for the tests of one run per folder (test_files, test_experiment)."""
 
+import importlib.util
 import multiprocessing
 from contextlib import contextmanager
 
+import pytest
+
 from handover_tutorial.files import only_writer
+
+#: A run holds its folder with fcntl's advisory lock; Windows has none, and holds nothing (as the README says).
+needs_folder_lock = pytest.mark.skipif(importlib.util.find_spec("fcntl") is None,
+                                       reason="a folder is held with fcntl, which this platform does not have")
 
 
 def _hold(folder, ready, release):

@@ -28,7 +28,7 @@ def answers_in(log: Path) -> list[dict]:
     """The feedback lines of the chapter's log (episodes and the header left out)."""
     if not log.exists():
         return []
-    lines = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    lines = [json.loads(line) for line in log.read_text(encoding="utf-8").splitlines() if line.strip()]
     return [line for line in lines if line["kind"] not in ("header", "episode")]
 
 

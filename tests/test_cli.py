@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+from folder_support import needs_folder_lock
 
 from handover_tutorial.sim.record import OUTCOMES
 
@@ -98,7 +99,7 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
                      "--samples", "100", "--workers", "2", "--eval-episodes", "3", "--no-progress",
                      "--implied-preferences", "--artificial-rewards", "sample", "--out", str(out))
     assert result.returncode == 0, result.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["settings"]["trials"] == 2 and len(summary["trials"]) == 2
     assert summary["settings"]["implied_preferences"] is True and "implied preferences:" in result.stdout
     assert summary["settings"]["artificial_rewards"] == "sample" and "artificial rewards = sample" in result.stdout
@@ -117,7 +118,7 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
                     "--artificial-rewards", "sample", "--resume", "--out", str(out))
     assert again.returncode == 0, again.stderr
     assert f"reused 2 finished trial(s) from {out}/ (seeds 0, 1)" in again.stdout
-    assert json.loads((out / "summary.json").read_text()) == summary
+    assert json.loads((out / "summary.json").read_text(encoding="utf-8")) == summary
     # A kept trial whose feedback log is gone runs again, which brings its log back and gives the same result.
     log_1 = (out / "feedback_seed1.jsonl").read_bytes()
     (out / "feedback_seed1.jsonl").unlink()
@@ -128,7 +129,7 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     assert f"note: {out}/ keeps the trial(s) of seed(s) 1 without their feedback log; they run again" in mended.stderr
     assert f"reused 1 finished trial(s) from {out}/ (seeds 0)" in mended.stdout
     assert (out / "feedback_seed1.jsonl").read_bytes() == log_1
-    assert json.loads((out / "summary.json").read_text()) == summary
+    assert json.loads((out / "summary.json").read_text(encoding="utf-8")) == summary
     # With other settings the kept trials are not reused: one line, status 2, and they are still there.
     other = run_cli("learn", "--trials", "2", "--updates", "3", "--first-batch", "4", "--batch", "3",
                     "--samples", "100", "--eval-episodes", "3", "--no-progress", "--implied-preferences",
@@ -144,7 +145,7 @@ def test_learn_runs_trials_in_parallel_and_writes_its_results(tmp_path):
     assert (f"note: {out}/summary.json and the figures are those of an earlier run of seed(s) 0, 1; this run of "
             "seed(s) 0 replaces them") in anew.stderr
     assert (out / "trial_seed1.json").read_bytes() == kept_trial_1
-    assert json.loads((out / "trial_seed0.json").read_text())["made_with"]["settings"]["n_updates"] == 1
+    assert json.loads((out / "trial_seed0.json").read_text(encoding="utf-8"))["made_with"]["settings"]["n_updates"] == 1
 
 
 def test_a_gif_name_that_is_a_folder_is_refused_before_the_episode_runs(tmp_path):
@@ -179,7 +180,7 @@ def test_learn_refuses_an_output_folder_it_cannot_use(tmp_path):
                        (tmp_path / "afile" / "run", "afile is a file, not a folder")):
         result = run_cli("learn", "--trials", "1", "--out", str(out))
         assert result.returncode == 2 and "Traceback" not in result.stderr and words in result.stderr
-    assert (tmp_path / "afile").read_text() == "kept"
+    assert (tmp_path / "afile").read_text(encoding="utf-8") == "kept"
     # a folder where the run would write one of its files, found before any trial runs (not after all of them)
     for name in ("summary.json", "learning_curve.png", "initial_evaluation.json", "trial_seed3.json",
                  "feedback_seed3.jsonl", "feedback_seed3.jsonl.running"):
@@ -244,6 +245,7 @@ def _learn_in_its_second_trial(out, sigint=None):
     return proc
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="process groups and SIGINT are POSIX")
 def test_sigint_to_the_command_line_alone_stops_its_workers_too(tmp_path):
     # `kill -INT <pid>` (a supervisor, a script) reaches the command line but not its workers: the run must stop
     # there all the same, not finish the trials it had started.
@@ -260,8 +262,8 @@ def _simulating_children(pid):
     found = []
     for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
         try:
-            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-            if parent == pid and "pybullet" in (stat.parent / "maps").read_text():
+            parent = int(stat.read_text(encoding="utf-8").rsplit(")", 1)[1].split()[1])
+            if parent == pid and "pybullet" in (stat.parent / "maps").read_text(encoding="utf-8"):
                 found.append(int(stat.parent.name))
         except (OSError, ValueError, IndexError):  # a process that ended meanwhile, or one of another user
             continue
@@ -336,6 +338,7 @@ def test_learn_refuses_a_bad_epsilon_or_rater(args, message, tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
 
 
+@needs_folder_lock
 def test_learn_refuses_a_folder_another_run_is_writing_to(tmp_path):
     # Two runs on one folder took each other's feedback logs: the second now stops before it writes anything.
     out = tmp_path / "run"

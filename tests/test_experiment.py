@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from folder_support import held_by_another_process
+from folder_support import held_by_another_process, needs_folder_lock
 from scipy import stats
 
 import handover_tutorial.experiment as experiment
@@ -291,7 +291,7 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
         run_experiment(3, 3, seed=7, runner=counting, resume=True, **other)
     assert calls == [] and (tmp_path / "trial_seed7.json").exists()
     # A trial kept before a setting existed ran with that setting's default, and is reused under it.
-    older = json.loads((tmp_path / "trial_seed7.json").read_text())
+    older = json.loads((tmp_path / "trial_seed7.json").read_text(encoding="utf-8"))
     del older["made_with"]["settings"]["artificial_rewards"]
     (tmp_path / "trial_seed7.json").write_text(json.dumps(older))
     assert finished_results(tmp_path, [7], made_with(SHORT, evaluation_episodes=3))[0][7].to_dict() == \
@@ -301,7 +301,7 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
                                                   evaluation_episodes=3))
     with pytest.raises(ValueError, match="resume = True needs out_dir"):
         run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, resume=True)
-    broken = json.loads((tmp_path / "trial_seed9.json").read_text())
+    broken = json.loads((tmp_path / "trial_seed9.json").read_text(encoding="utf-8"))
     del broken["result"]["updates"][0]["kl"]
     (tmp_path / "trial_seed9.json").write_text(json.dumps(broken))
     with pytest.raises(ValueError, match="trial_seed9.json: its trial is incomplete"):
@@ -335,7 +335,7 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     spoilt = json.loads(json.dumps(broken))
     spoilt["result"]["updates"][0]["kl"] = 0.75
     (tmp_path / "trial_seed9.json").write_text(json.dumps(spoilt))
-    initial = (tmp_path / "initial_evaluation.json").read_text()
+    initial = (tmp_path / "initial_evaluation.json").read_text(encoding="utf-8")
     for spoil, words in ((lambda r: r.update(mean=math.nan), "its evaluation's mean = nan is not a finite number"),
                          (lambda r: r.pop("n_episodes"), "its evaluation has n_episodes = None"),
                          (lambda r: r.update(sem="x"), "its evaluation's sem = 'x' is not a finite number"),
@@ -352,8 +352,9 @@ def test_a_resumed_experiment_reuses_the_kept_trials_and_gives_the_same_summary(
     assert calls == []
     # A run without resume starts over: it replaces what the folder keeps for its seeds (and only for those).
     run_experiment(1, 3, seed=7, runner=synthetic_handover, **other)
-    assert json.loads((tmp_path / "trial_seed7.json").read_text())["made_with"]["settings"]["epsilon"] == 1.5
-    assert (tmp_path / "trial_seed9.json").read_text() == "{half a fi"
+    kept_7 = json.loads((tmp_path / "trial_seed7.json").read_text(encoding="utf-8"))
+    assert kept_7["made_with"]["settings"]["epsilon"] == 1.5
+    assert (tmp_path / "trial_seed9.json").read_text(encoding="utf-8") == "{half a fi"
 
 
 def test_a_run_stopped_half_way_leaves_the_earlier_runs_trials_as_they_were(tmp_path):
@@ -378,7 +379,8 @@ def test_a_run_stopped_half_way_leaves_the_earlier_runs_trials_as_they_were(tmp_
         run_experiment(2, 3, seed=7, runner=stops_in_trial_8, out_dir=str(tmp_path), settings=other)
     # The finished trial replaced its kept result and its log; the stopped one left trial 8's as they were,
     # and its own few answers stay beside them under the running name.
-    assert json.loads((tmp_path / "trial_seed7.json").read_text())["made_with"]["settings"]["epsilon"] == 1.5
+    kept_7 = json.loads((tmp_path / "trial_seed7.json").read_text(encoding="utf-8"))
+    assert kept_7["made_with"]["settings"]["epsilon"] == 1.5
     assert (tmp_path / "feedback_seed7.jsonl").read_bytes() != before["feedback_seed7.jsonl"]
     for name in ("trial_seed8.json", "feedback_seed8.jsonl"):
         assert (tmp_path / name).read_bytes() == before[name], name
@@ -553,6 +555,7 @@ def test_a_trial_whose_log_another_run_replaced_keeps_nothing(tmp_path):
     assert not (tmp_path / "feedback_seed4.jsonl").exists() and not (tmp_path / "trial_seed4.json").exists()
 
 
+@needs_folder_lock
 def test_a_second_experiment_on_a_held_folder_stops_before_it_writes(tmp_path):
     with held_by_another_process(tmp_path), pytest.raises(FolderInUse, match="another run is writing to"):
         run_experiment(1, 3, settings=SHORT, runner=synthetic_handover, out_dir=str(tmp_path))

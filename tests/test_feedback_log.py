@@ -48,6 +48,39 @@ def test_round_trip(tmp_path):
                                           "same", "skip"]
 
 
+def test_the_log_writes_bytes_as_they_are_where_files_open_in_text_mode(tmp_path, monkeypatch):
+    # Windows opens a descriptor in text mode unless the flags carry O_BINARY: os.write then stores each "\n" as
+    # "\r\n" and reports the bytes it was given. Imitated here, the log must still take record after record.
+    import os
+
+    binary = 1 << 29
+    text_mode: set[int] = set()
+    real_open, real_write = os.open, os.write
+
+    def open_(path, flags, *args):
+        fd = real_open(path, flags & ~binary, *args)
+        (text_mode.discard if flags & binary else text_mode.add)(fd)  # a number is reused once closed
+        return fd
+
+    def write(fd, data):
+        if fd in text_mode:
+            real_write(fd, bytes(data).replace(b"\n", b"\r\n"))
+            return len(data)
+        return real_write(fd, data)
+
+    monkeypatch.setattr(os, "O_BINARY", binary, raising=False)
+    monkeypatch.setattr(os, "open", open_)
+    monkeypatch.setattr(os, "write", write)
+    path = tmp_path / "log.jsonl"
+    log = FeedbackLog(path, metadata={"seed": 7})
+    _fill(log)
+    log.append(Rating(0, 7))
+    log.append(Preference(1, 0))
+    monkeypatch.undo()
+    assert b"\r" not in path.read_bytes()
+    assert list(FeedbackLog(path).feedback) == [Rating(0, 7), Preference(1, 0)]
+
+
 def test_episode_arrays_and_gp_data_for_resuming(tmp_path):
     log = FeedbackLog(tmp_path / "log.jsonl")
     _fill(log)
@@ -67,7 +100,7 @@ def test_metrics_record_and_nan_are_stored_as_json(tmp_path):
     log = FeedbackLog(tmp_path / "log.jsonl")
     failed = Metrics(math.nan, 30.0, 4.0, 100.0, math.nan, "no_release")
     log.add_episode(0, 0.5, params.INITIAL_MEAN, failed, {"note": np.float64(1.5), "series": np.arange(3)})
-    text = (tmp_path / "log.jsonl").read_text()
+    text = (tmp_path / "log.jsonl").read_text(encoding="utf-8")
     assert "NaN" not in text
     ep = FeedbackLog(tmp_path / "log.jsonl").episode(0)
     assert ep.metrics["handover_time"] is None and ep.metrics["outcome"] == "no_release"
@@ -258,7 +291,7 @@ def test_a_path_that_is_a_folder_or_under_a_file_is_refused_by_name(tmp_path):
     (tmp_path / "afile").write_text("x")
     with pytest.raises(ValueError, match="afile is a file, not a folder"):
         FeedbackLog(tmp_path / "afile" / "log.jsonl")
-    assert (tmp_path / "afile").read_text() == "x"
+    assert (tmp_path / "afile").read_text(encoding="utf-8") == "x"
 
 
 @pytest.mark.parametrize("content", [b"my notes", b"[1, 2, 3]", b"first line\nsecond line"])
@@ -293,8 +326,8 @@ def test_two_sessions_that_start_one_log_at_the_same_moment(tmp_path, monkeypatc
     monkeypatch.setattr(FeedbackLog, "_write", other_first)
     if opens:  # the same metadata: nothing to choose between, and the log opens with the other's header
         log = FeedbackLog(path, metadata={"seed": 4})
-        assert log.metadata == {"seed": 4} and path.read_text().count('"header"') == 1
+        assert log.metadata == {"seed": 4} and path.read_text(encoding="utf-8").count('"header"') == 1
     else:
         with pytest.raises(ValueError, match="started at the same moment by another process, with other metadata"):
             FeedbackLog(path, metadata={"seed": 4})
-        assert json.loads(path.read_text())["metadata"] == {"seed": 5}
+        assert json.loads(path.read_text(encoding="utf-8"))["metadata"] == {"seed": 5}

@@ -211,7 +211,7 @@ def test_the_panel_drives_the_session_and_the_curve_grows(tmp_path):
     click("better")
     click("about the same")
     assert len(session.history) == 1
-    lines = [json.loads(line) for line in session.log.path.read_text().splitlines()]
+    lines = [json.loads(line) for line in session.log.path.read_text(encoding="utf-8").splitlines()]
     kinds = [line["kind"] for line in lines if line["kind"] not in ("header", "episode")]
     assert kinds == ["rating", "preference", "same"]
     assert "rated" not in panel.status.value and "episode 2 about the same as episode 1" in panel.status.value

@@ -200,7 +200,7 @@ def test_the_book_names_a_file_in_the_way_before_any_chapter_runs(tmp_path):
                              "--chapters", CHAPTERS[0].parent.name], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert f"cannot be a folder: '{tmp_path / 'taken'}' is a file" in result.stderr
-    assert (tmp_path / "taken").read_text() == "not a folder"
+    assert (tmp_path / "taken").read_text(encoding="utf-8") == "not a folder"
 
 
 def test_the_book_refuses_an_output_folder_it_cannot_use_before_any_chapter_runs(tmp_path):
@@ -255,7 +255,7 @@ def test_the_book_renders_a_chapter_and_an_index_that_marks_a_failure(tmp_path):
     assert "A chapter about springs" in page and "42" in page and page.lstrip().lower().startswith("<!doctype html")
     index = write_index(tmp_path, [ExecutedChapter("01_springs", notebook, None),
                                    ExecutedChapter("02_<dampers>", notebook, "a cell failed")])
-    text = index.read_text()
+    text = index.read_text(encoding="utf-8")
     assert '<a href="01_springs.html">01_springs</a></li>' in text
     assert '<a href="02_&lt;dampers&gt;.html">02_&lt;dampers&gt;</a> <strong>(failed' in text
     assert sorted(p.name for p in tmp_path.iterdir()) == ["index.html"]

@@ -22,7 +22,7 @@ def _requirement_name(spec: str) -> str:
 
 
 def _pyproject():
-    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+    return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
 
 
 def test_version_matches_pyproject():
@@ -46,7 +46,7 @@ def test_environment_yml_lists_the_same_packages_as_pyproject():
     for extra in project["optional-dependencies"].values():
         wanted.update({_requirement_name(s): s for s in extra})
     listed = {}
-    for line in (ROOT / "environment.yml").read_text().splitlines():
+    for line in (ROOT / "environment.yml").read_text(encoding="utf-8").splitlines():
         item = line.strip()
         if item.startswith("- ") and not item.startswith("- pip") and not item.startswith("- -e"):
             spec = item[2:].split("#")[0].strip()
@@ -60,7 +60,7 @@ def test_environment_yml_lists_the_same_packages_as_pyproject():
 
 
 def _imports(path: pathlib.Path) -> set[str]:
-    tree = ast.parse(path.read_text())
+    tree = ast.parse(path.read_text(encoding="utf-8"))
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -100,9 +100,9 @@ def test_package_imports_without_jupyter():
 
 
 def test_ci_runs_the_readme_test_command():
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
     assert "make test" in readme
-    ci = (ROOT / ".ci" / "run").read_text()
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     assert re.search(r"^make test$", ci, re.MULTILINE), ".ci/run must call `make test`, the README's command"
 
 
@@ -112,7 +112,7 @@ def test_the_constraints_pin_versions_the_package_accepts():
     project = _pyproject()["project"]
     declared = [*project["dependencies"], *(d for extra in project["optional-dependencies"].values() for d in extra)]
     accepted = {Requirement(s).name.lower(): Requirement(s) for s in declared}
-    pins = [line.split("#")[0].strip() for line in (ROOT / "constraints.txt").read_text().splitlines()]
+    pins = [line.split("#")[0].strip() for line in (ROOT / "constraints.txt").read_text(encoding="utf-8").splitlines()]
     pins = [Requirement(p) for p in pins if p]
     # Every dependency that `make` installs has one exact version, so the test environment cannot drift.
     pinned = {p.name.lower() for p in pins}
@@ -122,7 +122,7 @@ def test_the_constraints_pin_versions_the_package_accepts():
         (version,) = [s.version for s in pin.specifier if s.operator == "=="]
         range_ = accepted[pin.name.lower()]
         assert range_.specifier.contains(version), f"{pin} lies outside {range_}"
-    assert "-c constraints.txt" in (ROOT / "Makefile").read_text()
+    assert "-c constraints.txt" in (ROOT / "Makefile").read_text(encoding="utf-8")
 
 
 def _arithmetic_in_a_fresh_process(code: str, **env) -> dict:
@@ -158,6 +158,17 @@ def test_importing_the_package_first_pins_the_blas_kernel_on_x86_64_with_avx2():
     assert native["status"].startswith("not pinned") and native["numpy_disabled_features"] == ""
 
 
+def test_without_cpu_flags_to_read_the_status_says_so_rather_than_blame_the_cpu(monkeypatch):
+    # Windows and macOS have no /proc/cpuinfo: nothing is pinned there, and the status must not say the CPU
+    # lacks AVX2 (a summary.json recorded that for CPUs that have it).
+    monkeypatch.setattr(arithmetic.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(arithmetic, "_cpu_flags", set)
+    monkeypatch.delenv(arithmetic.OPT_OUT, raising=False)
+    assert arithmetic._pin() == "not pinned: no /proc/cpuinfo lists the CPU's flags (the pinning is made on Linux only)"
+    monkeypatch.setattr(arithmetic, "_cpu_flags", lambda: {"sse2", "avx"})
+    assert arithmetic._pin() == "not pinned: the CPU lacks AVX2 or FMA"
+
+
 def _first_module_level_import(tree: ast.Module, names: set[str]) -> int | None:
     """Line of the first module-level import of one of ``names`` (top-level package names), or None."""
     for node in tree.body:
@@ -174,7 +185,7 @@ def _first_module_level_import(tree: ast.Module, names: set[str]) -> int | None:
 
 #: The benchmarks that import numpy or scipy at module level (results_file.py, their JSON writer, does not).
 NUMERIC_BENCHMARKS = sorted(p.name for p in (ROOT / "bench").glob("*.py")
-                            if _first_module_level_import(ast.parse(p.read_text()), {"numpy", "scipy"}))
+                            if _first_module_level_import(ast.parse(p.read_text(encoding="utf-8")), {"numpy", "scipy"}))
 
 
 def test_the_benchmarks_are_found():
@@ -185,7 +196,7 @@ def test_the_benchmarks_are_found():
 def test_every_benchmark_imports_the_package_before_numpy(script):
     # Otherwise the arithmetic is not pinned, and a benchmark that re-runs episodes (bench/failures.py) would
     # not give the trial's episodes back bit for bit on another CPU.
-    tree = ast.parse((ROOT / "bench" / script).read_text())
+    tree = ast.parse((ROOT / "bench" / script).read_text(encoding="utf-8"))
     numerics = _first_module_level_import(tree, {"numpy", "scipy"})
     package = _first_module_level_import(tree, {"handover_tutorial"})
     assert package is not None and package < numerics, (

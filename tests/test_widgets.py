@@ -62,7 +62,7 @@ def synthetic_frames(n: int = 4, h: int = 24, w: int = 32) -> list[np.ndarray]:
 
 
 def log_lines(path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
 
 
 class Chain:

@@ -418,8 +418,9 @@ class FeedbackLog:
     def _write(self, entry: dict) -> None:
         data = _encode(entry)
         # O_APPEND makes every write land at the current end of the file, so two writers never mix their bytes;
-        # the size check refuses to write after someone else did.
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        # the size check refuses to write after someone else did. O_BINARY (Windows only): without it each "\n"
+        # would reach the file as "\r\n", and the size check would refuse the second record.
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_BINARY", 0))
         try:
             with _locked(fd):
                 size = os.fstat(fd).st_size

@@ -72,7 +72,7 @@ def robot_urdf() -> Path:
     path = Path(tempfile.gettempdir()) / f"handover_tutorial_robot_{digest}.urdf"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")  # one per process: workers that start together each write
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
         tmp.replace(path)
     return path
 
