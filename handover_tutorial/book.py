@@ -96,7 +96,8 @@ def execute_chapter(path: Path, test_mode: bool = False, timeout: int = CELL_TIM
 
     path = Path(path)
     notebook = nbformat.read(path, as_version=4)
-    with tempfile.TemporaryDirectory(prefix=f"book-{path.stem}-") as tmp:
+    # A kernel that still holds its folder (Windows) must not cost the whole book when the copy is removed.
+    with tempfile.TemporaryDirectory(prefix=f"book-{path.stem}-", ignore_cleanup_errors=True) as tmp:
         workdir = Path(tmp) / path.parent.name
         shutil.copytree(path.parent, workdir, ignore=shutil.ignore_patterns(".ipynb_checkpoints"))
         client = NotebookClient(
