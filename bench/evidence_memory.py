@@ -9,7 +9,7 @@ and all the implied preferences, both ways side by side in one run, and prints t
 allocated (``tracemalloc``) during the gradient, its time (best of three), and the largest difference between
 the two gradients. Writes bench/results/evidence_memory.json.
 
-Run: .venv/bin/python bench/evidence_memory.py   (one core; about a minute)
+Run: .venv/bin/python bench/evidence_memory.py   (one core; about 15 s)
 """
 
 from __future__ import annotations
