@@ -119,10 +119,19 @@ class _Parser(argparse.ArgumentParser):
         return parsed
 
 
+#: The console script that installing the package puts on PATH (pyproject.toml).
+SCRIPT = "handover-tutorial"
+
+
+def _program() -> str:
+    """How the command was called, for its usage lines: the console script, or ``python -m``."""
+    return SCRIPT if pathlib.Path(sys.argv[0]).name == SCRIPT else "python -m handover_tutorial"
+
+
 def build_parser() -> argparse.ArgumentParser:
     paper = LoopSettings()  # the paper's settings are the defaults of learn
     parser = _Parser(
-        prog="python -m handover_tutorial",
+        prog=_program(),
         description="Learning dynamic robot-to-human object handover from human feedback, in PyBullet.",
     )
     parser.add_argument("--version", action="version", version=f"handover_tutorial {__version__}")
@@ -168,9 +177,11 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--batch", type=_positive_int, default=paper.batch,
                        help=f"episodes L before each later update ({paper.batch})")
     learn.add_argument("--samples", type=_samples, default=paper.n_artificial,
-                       help=f"artificial samples Q per C-REPS update (the paper's {paper.n_artificial})")
+                       help=f"artificial samples Q per C-REPS update, at least {fewest_artificial_samples(P.DIM, 1)} "
+                            f"(the paper's {paper.n_artificial})")
     learn.add_argument("--epsilon", type=_positive_float, default=paper.epsilon,
-                       help=f"the KL bound of each C-REPS update in nats (the paper's {paper.epsilon:g})")
+                       help=f"the KL bound of each C-REPS update in nats, > 0 and below ln Q (the paper's "
+                            f"{paper.epsilon:g})")
     learn.add_argument("--rater", choices=RATER_KINDS, default="noisy",
                        help="; ".join(f"{kind}: {text}" for kind, text in RATER_DESCRIPTIONS.items())
                        + " (default noisy)")

@@ -377,7 +377,7 @@ def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResul
 
 def run_experiment(
     n_trials: int = 5,
-    n_updates: int = 10,
+    n_updates: int | None = None,
     seed: int = 0,
     *,
     settings: LoopSettings | None = None,
@@ -393,7 +393,14 @@ def run_experiment(
 ) -> dict:
     """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
 
+    n_updates: H, the policy updates of each trial; None takes ``settings.n_updates`` (10, the paper's, without
+    settings), and a number replaces it. settings: the loop's other settings (the paper's by default).
     executor: any concurrent.futures.Executor (a process pool, or a cluster's) to run the trials in parallel.
+    Each trial is submitted as one picklable call that writes its own files to ``out_dir`` (made absolute here),
+    so the executor's workers must see the same file system. When a trial raises, the trials not yet started
+    are cancelled, the running ones are waited for (their files are written while the folder is still held),
+    and the error is raised with a note naming the trial's seed and, where it came from an episode, the
+    episode's id and seed.
     runner(episode_id, context, omega, seed) -> {"speed", "metrics"}: the simulated handover by default.
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. evaluation_episodes: when > 0, the
     initial policy and each trial's learned policy are measured on that many unrated episodes
@@ -408,6 +415,10 @@ def run_experiment(
     (:func:`finished_results`) and run only the rest; kept results made with other settings raise ValueError
     before anything runs. initial_std: the initial policy's exploration, one of
     :data:`~handover_tutorial.params.INITIAL_STD_KINDS` (``"paper"``, Sec. 4.1, or the authors' code's).
+    progress_queue: None, or a queue whose ``put`` receives ``(seed, episodes done, episodes in all)`` after
+    each episode of the trial of that seed, and ``("initial", done, all)`` from the initial policy's
+    evaluation. It must reach the workers: a ``queue.Queue`` serves a thread pool or no executor, a
+    ``multiprocessing.Manager().Queue()`` a process pool on this machine.
     """
     SimulatedRater.of_kind(rater, 0)  # a wrong kind fails here, before any trial starts
     LinearGaussianPolicy.initial(initial_std)  # and so does a wrong initial std
@@ -420,7 +431,9 @@ def run_experiment(
             raise ValueError(f"person = {person!r} chooses the person of the simulated handover; "
                              "another runner brings its own")
         runner = partial(simulate, person=person)
-    settings = replace(settings or LoopSettings(), n_updates=n_updates)
+    settings = settings or LoopSettings()
+    if n_updates is not None:
+        settings = replace(settings, n_updates=n_updates)
     record = made_with(settings, rater, person, evaluation_episodes, initial_std)
     if not isinstance(resume, bool | np.bool_):
         raise ValueError(f"resume = {resume!r} must be True or False")
@@ -428,6 +441,8 @@ def run_experiment(
         raise ValueError("resume = True needs out_dir, the folder of the earlier run")
     seeds = [seed + k for k in range(n_trials)]
     if out_dir is not None:
+        # Absolute, so that a worker with another working directory writes to the same folder.
+        out_dir = str(pathlib.Path(out_dir).resolve())
         pathlib.Path(out_dir).mkdir(parents=True, exist_ok=True)
     # A second run on the same folder stops here, before it writes anything.
     with nullcontext() if out_dir is None else only_writer(out_dir):
@@ -455,7 +470,14 @@ def _run_experiment(seeds, settings, record, executor, out_dir, runner, progress
     needs_evaluation = evaluation_episodes and initial is None
     # On an executor the initial policy's evaluation runs beside the trials.
     pending = executor.submit(job) if needs_evaluation and executor is not None else None
-    ran = run_trials(trial, [s for s in seeds if s not in reused], executor)
+    try:
+        ran = run_trials(trial, [s for s in seeds if s not in reused], executor)
+    except BaseException:
+        # A failed trial ends the run; an initial evaluation that is already done is kept for a resume.
+        if pending is not None and not pending.cancel() and pending.done() and pending.exception() is None:
+            if evaluation_file is not None:
+                _keep(evaluation_file, record, pending.result())
+        raise
     by_seed = {**reused, **{r.seed: r for r in ran}}
     if needs_evaluation:
         initial = pending.result() if pending is not None else job()

@@ -5,7 +5,8 @@ translational stiffnesses in the hand frame, the slope of the finger-position la
 tracking distances of the trajectory generator. The policy, the GP and C-REPS work in the paper's units (the
 numbers printed in the paper); the simulator converts to SI at its edge with :func:`to_si`.
 
-Chapter 4 ("One handover") and chapter 7 (C-REPS) use these tables.
+The chapters on the handover (1-4), the experiment (8) and the rating session (9) use these tables; chapter 7
+learns a toy problem and does without them.
 """
 
 from __future__ import annotations

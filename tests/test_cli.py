@@ -33,6 +33,17 @@ def test_episode_json_is_one_object_on_one_line():
     assert data["params"]["stiffness_y"] == 450.0 and data["speed"] == 0.5
 
 
+def test_the_installed_console_script_names_itself_in_its_usage_and_errors():
+    script = pathlib.Path(sys.executable).with_name("handover-tutorial")
+    if not script.exists():
+        pytest.skip("the package's console script is not installed beside this Python")
+    shown = subprocess.run([str(script), "episode", "--bogus"], capture_output=True, text=True, timeout=120)
+    assert shown.returncode == 2
+    assert "(see handover-tutorial episode --help)" in shown.stderr and "python -m" not in shown.stderr
+    usage = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=120)
+    assert usage.returncode == 0 and usage.stdout.startswith("usage: handover-tutorial ")
+
+
 def test_param_override_reaches_the_simulation():
     result = run_cli("episode", "--speed", "0.5", "--json", "--param", "stiffness_y=700", "--param", "d_max=650")
     assert result.returncode == 0, result.stderr
@@ -330,7 +341,7 @@ def test_learn_refuses_bad_numbers(tmp_path):
     (["--eval-episodes", "many"], "'many' is not an integer"),
     (["--seed", "-3"], "argument --seed: -3 must be at least 0"),
     (["--samples", "8"], "argument --samples: 8 must be at least 9"),
-    (["--epsilon", "7"], "epsilon = 7.0 must be below ln Q = ln 20 = 3"),  # QUICK's 20 samples
+    (["--epsilon", "7"], "epsilon = 7.0 must be below ln Q = ln 20 = 2.99573"),  # QUICK's 20 samples
     (["--out", " "], "argument --out: an empty name; give the folder to write to"),
 ])
 def test_learn_refuses_a_bad_epsilon_or_rater(args, message, tmp_path):

@@ -6,8 +6,11 @@ here a closed-form stand-in with the same outputs keeps the learning runs short.
 
 import json
 import math
+import multiprocessing
+import os
 import re
-from concurrent.futures import ThreadPoolExecutor
+import time
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -104,6 +107,65 @@ def test_experiment_summary_has_the_papers_figures_and_is_json(tmp_path):
     table = format_table(summary)
     assert "6.8" in table and "stiffness_y" in table and "1.29" in table  # the paper's column
     assert f"{summary['initial_reward']:.2f}" in table and f"{summary['final_reward']:.2f}" in table  # ours
+
+
+def test_a_process_pool_of_fresh_interpreters_gives_the_same_trials():
+    # What a cluster's executor does too: every trial goes to another interpreter as one pickled call.
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        pooled = run_experiment(2, 2, seed=10, settings=SHORT, executor=pool, runner=synthetic_handover)
+    assert pooled == run_experiment(2, 2, seed=10, settings=SHORT, runner=synthetic_handover)
+
+
+def test_the_number_of_updates_comes_from_the_settings_unless_given():
+    two = run_experiment(1, settings=replace(SHORT, n_updates=2), runner=synthetic_handover)
+    assert two["settings"]["updates"] == 2 and len(two["trials"][0]["expected_reward"]) == 2
+    one = run_experiment(1, 1, settings=replace(SHORT, n_updates=2), runner=synthetic_handover)
+    assert one["settings"]["updates"] == 1
+
+
+class _ElsewhereExecutor(Executor):
+    """Runs each call at once, in another working directory, like a cluster's worker."""
+
+    def __init__(self, where):
+        self.where = where
+
+    def submit(self, fn, /, *args, **kwargs):
+        future, here = Future(), os.getcwd()
+        os.chdir(self.where)
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as error:
+            future.set_exception(error)
+        finally:
+            os.chdir(here)
+        return future
+
+
+def test_a_relative_out_dir_is_the_callers_folder_for_every_worker(tmp_path, monkeypatch):
+    (tmp_path / "caller").mkdir()
+    (tmp_path / "worker").mkdir()
+    monkeypatch.chdir(tmp_path / "caller")
+    run_experiment(1, 1, settings=SHORT, runner=synthetic_handover, out_dir="runs",
+                   executor=_ElsewhereExecutor(tmp_path / "worker"))
+    assert (tmp_path / "caller" / "runs" / "trial_seed0.json").exists()
+    assert (tmp_path / "caller" / "runs" / "feedback_seed0.jsonl").exists()
+    assert not (tmp_path / "worker" / "runs").exists()
+
+
+def test_a_failed_trial_keeps_the_finished_initial_evaluation_for_a_resume(tmp_path):
+    def fails_in_the_trials(episode_id, context, omega, seed):
+        if episode_id == 5:  # the evaluation's 3 episodes have ids 0-2
+            time.sleep(0.3)
+            raise RuntimeError("the simulator crashed")
+        return synthetic_handover(episode_id, context, omega, seed)
+
+    kept = dict(settings=SHORT, out_dir=str(tmp_path), evaluation_episodes=3)
+    with ThreadPoolExecutor(2) as pool, pytest.raises(RuntimeError, match="crashed") as caught:
+        run_experiment(1, 2, seed=4, executor=pool, runner=fails_in_the_trials, **kept)
+    assert any("the trial of seed 4 failed" in note for note in caught.value.__notes__)
+    assert (tmp_path / experiment.INITIAL_EVALUATION_FILE).exists()
+    record = made_with(replace(SHORT, n_updates=2), "noisy", "varied", 3, "paper")
+    assert finished_results(tmp_path, [4], record)[1] is not None
 
 
 def test_the_table_shows_every_trial_and_how_far_the_policy_moved():

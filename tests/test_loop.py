@@ -113,6 +113,65 @@ def test_same_seed_same_trial_and_executor_matches_sequential():
     assert sequential[0].to_dict() != sequential[1].to_dict()
 
 
+QUICK = LoopSettings(n_updates=2, first_batch=10, batch=5, n_artificial=100, context_low=0.0, context_high=1.0,
+                     optimize_hyperparameters=False)
+
+
+def test_a_failing_episode_is_named_with_its_trial_and_episode_seed():
+    def breaks_at_episode_7(episode_id, context, omega, seed):
+        if episode_id == 7:
+            raise RuntimeError("the simulator crashed")
+        return toy_runner(episode_id, context, omega, seed)
+
+    with pytest.raises(RuntimeError, match="the simulator crashed") as caught:
+        run_trial(breaks_at_episode_7, make_toy_rater(5), toy_policy(), QUICK, 5)
+    notes = "\n".join(caught.value.__notes__)
+    assert f"in episode 7 (episode seed {episode_seeds(5, 8)[7]}, hand speed " in notes
+    assert "of the trial of seed 5" in notes
+
+
+def test_a_trial_failing_on_an_executor_cancels_the_rest_and_leaves_none_running():
+    import threading
+    import time
+
+    started, finished = set(), set()
+    lock = threading.Lock()
+
+    def trial(seed):
+        with lock:
+            started.add(seed)
+        if seed == 10:
+            raise ValueError("bad answer in the rater")
+        time.sleep(0.5)  # long enough that the worker cannot start a third trial before the rest are cancelled
+        with lock:
+            finished.add(seed)
+        return seed
+
+    with ThreadPoolExecutor(1) as pool:
+        with pytest.raises(ValueError, match="bad answer") as caught:
+            run_trials(trial, [10, 11, 12, 13, 14], executor=pool)
+        assert started == finished | {10}  # nothing that started is still running once run_trials has raised
+    assert started <= {10, 11}  # at most the trial the worker had already taken ran on
+    assert any(re.match(r"the trial of seed 10 failed; [34] trial\(s\) not yet started were cancelled", note)
+               for note in caught.value.__notes__), caught.value.__notes__
+
+
+def test_trial_seeds_must_be_integers_and_a_numpy_seed_gives_a_json_result():
+    import json
+
+    with pytest.raises(ValueError, match=r"a trial's seed = 1.7 must be an integer >= 0"):
+        run_trials(lambda seed: seed, [1.7])
+    result = run_trial(toy_runner, make_toy_rater(3), toy_policy(), QUICK, np.int64(3))
+    assert type(result.seed) is int
+    json.dumps(result.to_dict())
+
+
+def test_a_policy_over_more_than_one_context_is_refused_by_the_loop():
+    two = LinearGaussianPolicy(a=[0.5, 0.5], A=np.zeros((2, 2)), Sigma=np.eye(2) * 0.01)
+    with pytest.raises(ValueError, match="dim_context = 2.*context of dimension 1"):
+        LearningLoop(two, QUICK)
+
+
 def test_a_trial_does_not_depend_on_how_many_blas_threads_the_caller_allows():
     # With 150 episodes a multi-threaded BLAS splits the GP's matrix work by the thread count and changes the
     # last bits of the policy, which the contact physics would turn into different episodes.
@@ -160,9 +219,9 @@ def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="n_artificial = 1 must be at least 2"):
         LoopSettings(n_artificial=1)
     # KL(weights || uniform) is at most ln Q: a bound at or beyond it put every update's weight on one sample.
-    with pytest.raises(ValueError, match=r"epsilon = 7.0 must be below ln Q = ln 500 = 6.21"):
+    with pytest.raises(ValueError, match=r"epsilon = 7.0 must be below ln Q = ln 500 = 6.21461"):
         LoopSettings(epsilon=7.0)
-    with pytest.raises(ValueError, match=r"epsilon = 0.75 must be below ln Q = ln 2 = 0.693"):
+    with pytest.raises(ValueError, match=r"epsilon = 0.75 must be below ln Q = ln 2 = 0.693147"):
         LoopSettings(n_artificial=2)
     LoopSettings(n_artificial=3)  # ln 3 > 0.75
     with pytest.raises(ValueError, match="seed = -1 must be an integer >= 0"):

@@ -232,3 +232,27 @@ def test_every_link_within_the_readme_leads_to_a_heading():
     assert links, "the README's contents line links to its sections"
     broken = [link for link in links if link not in anchors]
     assert not broken, f"#{', #'.join(broken)} lead to no heading; the headings' anchors: {sorted(anchors)}"
+
+
+def test_the_readmes_layout_names_every_part_of_the_package():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    layout = text.split("## Layout", 1)[1].split("```")[1]
+    package = ROOT / "handover_tutorial"
+    parts = [p.name for p in package.iterdir() if p.suffix == ".py" and not p.name.startswith("_")]
+    parts += [f"{p.name}/" for p in package.iterdir() if (p / "__init__.py").exists()]
+    missing = sorted(part for part in parts if not re.search(rf"(?<![\w/]){re.escape(part)}", layout))
+    assert not missing, f"the README's Layout does not name {', '.join(missing)}"
+
+
+@pytest.mark.slow
+def test_the_readmes_python_example_runs_as_a_script(tmp_path):
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 1, "the README shows one Python example"
+    script = tmp_path / "example.py"
+    script.write_text(blocks[0], encoding="utf-8")
+    ran = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert ran.returncode == 0, ran.stderr[-3000:]
+    assert "expected latent reward" in ran.stdout and "trials that reached about 8" in ran.stdout
+    summary = json.loads((tmp_path / "runs" / "quick" / "trial_seed1.json").read_text(encoding="utf-8"))
+    assert len(summary["result"]["updates"]) == 2

@@ -28,7 +28,7 @@ the same trial whatever the machine's core count (for the CPU type and the libra
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import Executor
+from concurrent.futures import FIRST_EXCEPTION, Executor, wait
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -91,7 +91,7 @@ class LoopSettings:
             raise ValueError(f"epsilon = {self.epsilon!r} must be a positive number")
         if self.epsilon >= np.log(self.n_artificial):
             raise ValueError(f"epsilon = {self.epsilon!r} must be below ln Q = ln {self.n_artificial} = "
-                             f"{np.log(self.n_artificial):.3g}: the weights of Q samples cannot spend more relative "
+                             f"{np.log(self.n_artificial):.6g}: the weights of Q samples cannot spend more relative "
                              "entropy than by putting all on one, and a bound they cannot reach collapses the policy "
                              "onto one sample")
         if self.artificial_rewards not in ARTIFICIAL_REWARDS:
@@ -191,6 +191,10 @@ class LearningLoop:
         gp_factory: Callable[[], LatentRewardGP] | None = None,
     ):
         self.settings = settings or LoopSettings()
+        if policy.dim_context != 1:
+            raise ValueError(f"the policy has dim_context = {policy.dim_context}; the loop draws one context per "
+                             "episode, a number between settings.context_low and context_high (the hand speed), so "
+                             "it needs a policy over a context of dimension 1")
         needed = fewest_artificial_samples(policy.dim_omega, policy.dim_context)
         if self.settings.n_artificial < needed:
             raise ValueError(
@@ -419,36 +423,49 @@ def run_trial(
     rater(episode_id, result, context, previous) -> list of feedback records, where previous is
     (episode_id, result, context) of the episode before or None; true_quality(result, context) -> float, when the
     rater is simulated and its truth is known; summarize(result) -> dict for the trial's episode list;
-    progress(done, total) is called after each episode.
+    progress(done, total) is called after each episode. input_scaling and gp_factory: as for
+    :class:`LearningLoop`.
+
+    An error raised by one of these (or by the loop, for feedback it refuses) carries a note naming the trial's
+    seed and the episode's id and seed, so that the episode can be run again alone.
     """
     loop = LearningLoop(policy, settings, seed, input_scaling=input_scaling, gp_factory=gp_factory)
     settings = loop.settings
     total = settings.total_episodes
     previous = None
     episodes: list[dict] = []
-    seeds = episode_seeds(seed, total)
+    seeds = episode_seeds(loop.seed, total)
     while not loop.done:
         while not loop.batch_complete:
             proposal = loop.propose()
-            result = run_episode(proposal.episode_id, proposal.context, proposal.omega,
-                                 int(seeds[proposal.episode_id]))
-            quality = true_quality(result, proposal.context) if true_quality else None
-            loop.record_episode(proposal, quality)
-            loop.add_feedback(rater(proposal.episode_id, result, proposal.context, previous))
+            episode_seed = int(seeds[proposal.episode_id])
+            try:
+                result = run_episode(proposal.episode_id, proposal.context, proposal.omega, episode_seed)
+                quality = true_quality(result, proposal.context) if true_quality else None
+                loop.record_episode(proposal, quality)
+                loop.add_feedback(rater(proposal.episode_id, result, proposal.context, previous))
+                entry = {
+                    "episode_id": proposal.episode_id,
+                    "context": proposal.context.tolist(),
+                    "omega": proposal.omega.tolist(),
+                    "true_quality": quality,
+                }
+                if summarize:
+                    entry.update(summarize(result))
+            except Exception as error:
+                error.add_note(f"in episode {proposal.episode_id} (episode seed {episode_seed}, hand speed "
+                               f"{float(proposal.context[0]):.3f}) of the trial of seed {loop.seed}")
+                raise
             previous = (proposal.episode_id, result, proposal.context)
-            entry = {
-                "episode_id": proposal.episode_id,
-                "context": proposal.context.tolist(),
-                "omega": proposal.omega.tolist(),
-                "true_quality": quality,
-            }
-            if summarize:
-                entry.update(summarize(result))
             episodes.append(entry)
             if progress:
                 progress(loop.n_episodes, total)
-        loop.update()
-    return TrialResult(seed=seed, updates=loop.history, policy=loop.policy.to_dict(), episodes=episodes)
+        try:
+            loop.update()
+        except Exception as error:
+            error.add_note(f"in update {loop.update_index + 1} of the trial of seed {loop.seed}")
+            raise
+    return TrialResult(seed=loop.seed, updates=loop.history, policy=loop.policy.to_dict(), episodes=episodes)
 
 
 def fewest_artificial_samples(dim_omega: int, dim_context: int) -> int:
@@ -473,8 +490,36 @@ def run_trials(
     executor: Executor | None = None,
 ) -> list[TrialResult]:
     """Run ``trial(seed)`` for each seed, on ``executor`` when given (any concurrent.futures.Executor, e.g. a
-    process pool or a cluster's), else one after the other. ``trial`` must be picklable for a process pool."""
+    process pool or a cluster's; only its ``submit`` is used), else one after the other. ``trial`` must be
+    picklable for a process pool. seeds: integers >= 0.
+
+    When a trial raises, the trials not yet started are cancelled and the running ones are waited for (so that
+    none of them still writes after this returns); then the error of the first failed trial, in the order of
+    ``seeds``, is raised with a note that names its seed.
+    """
+    seeds = [params.validate_seed(s, "a trial's seed") for s in seeds]
     if executor is None:
-        return [trial(int(s)) for s in seeds]
-    futures = [executor.submit(trial, int(s)) for s in seeds]
+        results = []
+        for s in seeds:
+            try:
+                results.append(trial(s))
+            except Exception as error:
+                error.add_note(f"the trial of seed {s} failed")
+                raise
+        return results
+    futures = [executor.submit(trial, s) for s in seeds]
+    try:
+        wait(futures, return_when=FIRST_EXCEPTION)
+    finally:  # also on a KeyboardInterrupt here: nothing more is started
+        for future in futures:
+            future.cancel()
+    # exception() waits for a trial that is still running: those that had started when one failed finish.
+    failed = [k for k, f in enumerate(futures) if not f.cancelled() and f.exception() is not None]
+    if failed:
+        error = futures[failed[0]].exception()
+        others = ", ".join(str(seeds[k]) for k in failed[1:])
+        cancelled = sum(f.cancelled() for f in futures)
+        error.add_note(f"the trial of seed {seeds[failed[0]]} failed" + (f" (so did those of seeds {others})"
+                       if others else "") + f"; {cancelled} trial(s) not yet started were cancelled")
+        raise error
     return [f.result() for f in futures]

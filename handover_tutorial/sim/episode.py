@@ -86,7 +86,6 @@ def run_episode(
     *,
     gui: bool = False,
     max_time: float | None = None,
-    record_every: int = 1,
     patience: float = PATIENCE,
     time_step: float = TIME_STEP,
     person: Person | None = None,
@@ -100,7 +99,7 @@ def run_episode(
     speed: the context s, the person's hand speed in m/s, in [0.1, 1.0].
     seed: decides the person's variation and the tracker noise; the same seed gives a bit-identical episode.
     gui: show the PyBullet GUI. max_time: cap on the simulated time in s (default: the person's approach time
-        plus ``patience`` plus 1 s). record_every: record every k-th control period (1: 200 Hz).
+        plus ``patience`` plus 1 s).
     patience: s the person pulls after the first touch before the episode counts as ``no_release``.
     time_step: control period in s, each split into three physics steps (the default, 5 ms, is the tested one;
         a coarse step shows how the physics fails).
@@ -120,11 +119,6 @@ def run_episode(
     """
     omega = skill.validate(params if params is not None else skill.INITIAL_MEAN)
     speed = skill.validate_speed(speed)
-    if (isinstance(record_every, bool) or not isinstance(record_every, int | np.integer | float)
-            or not math.isfinite(record_every) or int(record_every) != record_every or record_every < 1):
-        raise ValueError(
-            f"record_every = {record_every!r} must be an integer >= 1 (control periods per sample)"
-        )
     patience = _positive("patience", patience, "s")
     max_time = None if max_time is None else _positive("max_time", max_time, "s")
     contact_stop = None if contact_stop is None else _positive("contact_stop", contact_stop, "N", "(or None)")
@@ -148,7 +142,6 @@ def run_episode(
             person,
             tracker_rng,
             max_time,
-            int(record_every),
             float(patience),
             None if contact_stop is None else float(contact_stop),
             bool(firm_grasp),
@@ -164,7 +157,7 @@ def _positive(name: str, value, unit: str, alternative: str = "") -> float:
 
 
 def _simulate(
-    world: World, omega, si, speed, seed, person, tracker_rng, max_time, record_every, patience, contact_stop,
+    world: World, omega, si, speed, seed, person, tracker_rng, max_time, patience, contact_stop,
     firm_grasp,
 ):
     dt = world.time_step
@@ -258,8 +251,7 @@ def _simulate(
         if release_time is not None:
             control.payload = max(0.0, 1.0 - (t - release_time) / PAYLOAD_FADE)
 
-        if i % record_every == 0:
-            rec.add(t, tcp, orn, hand_pos, pose[1], bottle_pos, bottle_orn, wrench, counts, q, generator.mode)
+        rec.add(t, tcp, orn, hand_pos, pose[1], bottle_pos, bottle_orn, wrench, counts, q, generator.mode)
 
         if i % UNSTABLE_CHECK == 0:
             unstable = _unstable(q, dq, pose[2], scene, touching_robot, touching_human)

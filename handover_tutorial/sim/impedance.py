@@ -279,8 +279,9 @@ class ImpedanceController:
     "reference" with the reference orientation.
     regularisation: relative regularisation of Λ near singularities (``damping`` of :func:`task_inertia`).
     refresh_every: recompute Λ, D and the null-space map every this many steps (1: every step, exact). They
-    change with the arm's configuration, slowly compared with a 1 kHz loop, so 2-5 trades a little accuracy
-    for speed; the spring term P Δx always uses the current orientation.
+    change with the arm's configuration, slowly compared with the 200 Hz control loop, so a few steps trade a
+    little accuracy for speed (the handover refreshes every :data:`~handover_tutorial.sim.scene.REFRESH_EVERY`
+    periods, 40 ms); the spring term P Δx always uses the current orientation.
 
     A refresh is one 7x7 solve, one 6x6 Cholesky factorisation with its triangular inverse (for Λ) and one 6x6
     symmetric eigendecomposition (for D); a step in between is a handful of 3- and 6-vector products. The last
