@@ -310,3 +310,19 @@ def test_a_refused_episode_or_answer_leaves_the_loop_as_it_was():
     with pytest.raises(ValueError, match="omega = .* contains NaN"):
         loop.restore_episode(drawn.context, [0.5, float("nan")])
     assert loop.n_episodes == 1 and loop.propose() is drawn
+
+
+def test_a_loop_can_be_pickled_and_goes_on_as_the_original():
+    import pickle
+
+    loop = LearningLoop(toy_policy(), QUICK, seed=2)
+    rater = make_toy_rater(2)
+    for _ in range(QUICK.first_batch):
+        proposal = loop.propose()
+        loop.record_episode(proposal)
+        result = toy_runner(proposal.episode_id, proposal.context, proposal.omega, 0)
+        loop.add_feedback(rater(proposal.episode_id, result, proposal.context, None))
+    copy = pickle.loads(pickle.dumps(loop))
+    for each in (loop, copy):
+        each.update()
+    np.testing.assert_array_equal(copy.propose().omega, loop.propose().omega)

@@ -30,6 +30,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_EXCEPTION, Executor, wait
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -205,7 +206,7 @@ class LearningLoop:
         self.seed = params.validate_seed(seed)
         self.rng = np.random.default_rng(self.seed)
         self.input_scaling = input_scaling
-        self.gp_factory = gp_factory or (lambda: LatentRewardGP(mean=self.settings.reward_mean))
+        self.gp_factory = gp_factory or partial(LatentRewardGP, mean=self.settings.reward_mean)
         self.contexts: list[np.ndarray] = []
         self.omegas: list[np.ndarray] = []
         self.true_qualities: list[float | None] = []
