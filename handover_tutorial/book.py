@@ -12,7 +12,6 @@ This module is tooling around the chapters, not part of any chapter's derivation
 
 from __future__ import annotations
 
-import argparse
 import html
 import os
 import shutil
@@ -198,7 +197,9 @@ def build(
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m handover_tutorial.book OUTDIR [--chapters ...] [--test-mode] [--workers N]
     [--no-html] [--notebooks DIR]``."""
-    parser = argparse.ArgumentParser(prog="python -m handover_tutorial.book", description=__doc__.split("\n")[0])
+    from handover_tutorial.cli import OneLineErrorParser
+
+    parser = OneLineErrorParser(prog="python -m handover_tutorial.book", description=__doc__.split("\n")[0])
     parser.add_argument("outdir", help="where the HTML pages and executed notebooks go")
     parser.add_argument("--chapters", nargs="+", default=None, help="chapter folders, e.g. 07_creps")
     parser.add_argument("--test-mode", action="store_true", help="short settings (HANDOVER_TUTORIAL_TEST=1)")

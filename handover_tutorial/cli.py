@@ -103,7 +103,7 @@ def _param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineErrorParser(argparse.ArgumentParser):
     """argparse, with a mistake on the command line shown as one line (argparse's own prints its usage first)."""
 
     def error(self, message: str):
@@ -130,7 +130,7 @@ def _program() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     paper = LoopSettings()  # the paper's settings are the defaults of learn
-    parser = _Parser(
+    parser = OneLineErrorParser(
         prog=_program(),
         description="Learning dynamic robot-to-human object handover from human feedback, in PyBullet.",
     )

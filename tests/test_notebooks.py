@@ -212,6 +212,7 @@ def test_the_book_refuses_an_output_folder_it_cannot_use_before_any_chapter_runs
         result = subprocess.run([sys.executable, "-m", "handover_tutorial.book", outdir, "--chapters",
                                  chapter.parent.name], capture_output=True, text=True, timeout=120)
         assert result.returncode == 2 and "Traceback" not in result.stderr and words in result.stderr, result.stderr
+        assert len(result.stderr.splitlines()) == 1, result.stderr  # one line, not argparse's usage first
     assert chapter.read_bytes() == before  # the committed chapter is never replaced
     # Installed from a wheel there is no notebooks/ beside the package: the book says so, and takes --notebooks.
     result = subprocess.run([sys.executable, "-m", "handover_tutorial.book", str(tmp_path / "book"), "--notebooks",
