@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= runs/paper
 
-.PHONY: install run test lint lab student book bench episode clean
+.PHONY: install run test test-lowest lint lab student book bench episode clean
 
 install: $(VENV)/.installed
 
@@ -27,6 +27,19 @@ episode: install
 
 test: install
 	$(PY) -m pytest
+
+# The suite on the oldest versions pyproject.toml accepts (constraints-lowest.txt), in a venv of its own.
+LOWEST ?= .venv-lowest
+test-lowest: $(LOWEST)/.installed
+	$(LOWEST)/bin/python -m pytest
+
+$(LOWEST)/.installed: pyproject.toml constraints-lowest.txt
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
+	    { echo "error: $(PYTHON) is older than Python 3.11 (make PYTHON=python3.11 ...)" >&2; exit 1; }
+	$(PYTHON) -m venv $(LOWEST)
+	$(LOWEST)/bin/python -m pip install --quiet --upgrade pip
+	$(LOWEST)/bin/python -m pip install --quiet -c constraints-lowest.txt -e '.[notebooks,dev]'
+	touch $@
 
 lint: install
 	$(PY) -m ruff check handover_tutorial tests bench

@@ -7,23 +7,23 @@ dependencies:
   - python>=3.11
   - pip
   # runtime
-  - pybullet>=3.2.6
+  - pybullet>=3.2.7
   - numpy>=1.26
-  - scipy>=1.11
-  - matplotlib>=3.8
+  - scipy>=1.11.1
+  - matplotlib>=3.9
   - tqdm>=4.66
   - pillow>=10
   - threadpoolctl>=3.1
   # notebooks
   - ipywidgets>=8.1
-  - jupyterlab>=4.1
+  - jupyterlab>=4.2
   - nbgrader>=0.9.3
   - nbclient>=0.10
-  - nbconvert>=7.16
+  - nbconvert>=7.16.5
   # development
   - pytest>=8
-  - nbmake>=1.5
-  - ruff>=0.5
+  - nbmake>=1.5.5
+  - ruff>=0.17.5
   - hypothesis>=6.100
   - playwright>=1.45
   - pip:

@@ -83,7 +83,7 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
             yerr = [[1.96 * (learned[0].get("sem") or 0.0)]]
         else:
             mean, low, high = confidence_band(np.array([[e["mean"]] for e in learned]))
-            yerr = [mean - low, high - mean]
+            yerr = np.vstack([mean - low, high - mean])  # (2, 1): numpy before 2.4 warns on a list of arrays
         ax.errorbar([after], mean, yerr=yerr, fmt="s", color="C2", ms=5, capsize=3,
                     label=f"true quality on {evaluation['n_episodes']} unrated episodes: initial, learned")
     if paper:

@@ -264,7 +264,7 @@ def test_the_experiment_evaluates_the_initial_and_every_learned_policy():
     one = run_experiment(1, 2, seed=30, settings=SHORT, runner=synthetic_handover, evaluation_episodes=4)
     ax = plots.learning_curve(one).axes[0]
     assert ax.get_title() == "learning in one trial"
-    bars = [c for c in ax.containers if c.get_label().startswith("true quality on 4")]
+    bars = [c for c in ax.containers if (c.get_label() or "").startswith("true quality on 4")]
     (bar,) = bars
     segment = bar.lines[2][0].get_segments()[0]
     e = one["trials"][0]["learned_policy_evaluation"]

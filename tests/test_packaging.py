@@ -125,6 +125,27 @@ def test_the_constraints_pin_versions_the_package_accepts():
     assert "-c constraints.txt" in (ROOT / "Makefile").read_text(encoding="utf-8")
 
 
+def test_the_lowest_constraints_pin_every_lower_bound_of_pyproject():
+    from packaging.requirements import Requirement
+    from packaging.version import Version
+
+    project = _pyproject()["project"]
+    declared = [*project["dependencies"], *(d for extra in project["optional-dependencies"].values() for d in extra)]
+    lowest = {}
+    for spec in declared:
+        requirement = Requirement(spec)
+        (bound,) = [s.version for s in requirement.specifier if s.operator == ">="]
+        lowest[requirement.name.lower()] = bound
+    text = (ROOT / "constraints-lowest.txt").read_text(encoding="utf-8")
+    pins = [Requirement(line.split("#")[0].strip()) for line in text.splitlines() if line.split("#")[0].strip()]
+    pinned = {p.name.lower(): next(s.version for s in p.specifier if s.operator == "==") for p in pins}
+    assert set(pinned) == set(lowest), f"differ: {sorted(set(pinned) ^ set(lowest))}"
+    for name, bound in lowest.items():
+        # 1.26 and 1.26.0 name the same release.
+        assert Version(pinned[name]) == Version(bound), f"{name}: pinned {pinned[name]}, pyproject's bound {bound}"
+    assert "-c constraints-lowest.txt" in (ROOT / "Makefile").read_text(encoding="utf-8")
+
+
 def _arithmetic_in_a_fresh_process(code: str, **env) -> dict:
     # The process starts from this one's environment without the variables the pinning reads or sets.
     unset = {"OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES", arithmetic.OPT_OUT}
