@@ -6,8 +6,7 @@ channels:
 dependencies:
   - python>=3.11
   - pip
-  # runtime
-  - pybullet>=3.2.7
+  # runtime (pybullet comes from PyPI, below)
   - numpy>=1.26
   - scipy>=1.11.1
   - matplotlib>=3.9
@@ -27,4 +26,7 @@ dependencies:
   - hypothesis>=6.100
   - playwright>=1.45
   - pip:
+      # conda-forge's pybullet is 3.25, built from a Bullet older than the fix of its joint reaction forces
+      # that the wrist sensor needs (pybullet 3.2.7 on PyPI has it; handover_tutorial.sim.bullet checks it)
+      - pybullet>=3.2.7
       - -e .

@@ -21,6 +21,7 @@ from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
 from handover_tutorial.files import cannot_write_in
 from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings, fewest_artificial_samples
+from handover_tutorial.sim.bullet import FaultyPyBullet  # no PyBullet import: that waits for a command
 
 EXIT_USAGE = 2
 
@@ -265,6 +266,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except FaultyPyBullet as error:  # an installed PyBullet that would simulate wrong: what to install, in one line
+        print(f"error: {error}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt as stop:  # a Ctrl-C, or learn's SIGTERM (learn_command.Terminated)
         print(getattr(stop, "message", "interrupted"), file=sys.stderr)
         return getattr(stop, "exit_status", 130)

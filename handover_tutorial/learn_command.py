@@ -140,6 +140,10 @@ def main(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, out: pathlib.Path, settings: LoopSettings) -> int:
     from tqdm import tqdm
 
+    from handover_tutorial.sim.bullet import check_joint_reaction_forces
+
+    check_joint_reaction_forces()  # here, before a pool starts whose every trial would fail with it
+
     n_eval = args.eval_episodes
     seeds = [args.seed + k for k in range(args.trials)]
     reused = []

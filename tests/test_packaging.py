@@ -57,6 +57,9 @@ def test_environment_yml_lists_the_same_packages_as_pyproject():
         f"only in environment.yml: {set(listed) - set(wanted)}"
     for name, spec in wanted.items():
         assert listed[name].replace(" ", "") == spec.replace(" ", ""), f"{name}: {listed[name]} vs {spec}"
+    # conda-forge's pybullet (3.25) predates the fix of the reaction forces the wrist sensor reads: from PyPI.
+    pip_section = (ROOT / "environment.yml").read_text(encoding="utf-8").split("- pip:", 1)[1]
+    assert f"- {wanted['pybullet']}" in pip_section
 
 
 def _imports(path: pathlib.Path) -> set[str]:

@@ -300,3 +300,27 @@ def test_grip_force_grows_with_the_command_beyond_the_touch_and_saturates():
     assert at[0] == 0.0  # open: no grip
     assert at[1] == pytest.approx(hand.FINGER_STIFFNESS * hand.HOLD_SQUEEZE)  # f_min: the calibrated hold
     assert at[1] < at[2] <= at[3] <= hand.FINGER_FORCE_LIMIT
+
+
+def test_the_installed_pybullet_weighs_a_payload_held_by_a_torque_controlled_hinge_right():
+    from handover_tutorial.sim.bullet import weigh_a_held_payload
+
+    reading, weight = weigh_a_held_payload()
+    assert reading == pytest.approx(weight, rel=1e-6)
+
+
+def test_a_pybullet_that_reads_joint_forces_wrong_is_refused_with_what_to_install(monkeypatch, capsys):
+    from handover_tutorial import cli
+    from handover_tutorial.sim import bullet
+
+    # What pybullet 3.2.6 reads in the check: the hinge's motor torque counted into the payload's joint too.
+    monkeypatch.setattr(bullet, "weigh_a_held_payload", lambda: (28.80, 14.715))
+    bullet.check_joint_reaction_forces.cache_clear()
+    try:
+        with pytest.raises(bullet.FaultyPyBullet, match=r"weighed 28.80 N instead of 14.71 N.*pybullet>=3.2.7"):
+            World().open()
+        assert cli.main(["episode", "--speed", "0.5"]) == 1
+        shown = capsys.readouterr().err.strip().splitlines()
+        assert len(shown) == 1 and shown[0].startswith("error: pybullet ") and "3.2.7" in shown[0]
+    finally:
+        bullet.check_joint_reaction_forces.cache_clear()

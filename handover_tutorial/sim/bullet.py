@@ -72,6 +72,76 @@ def import_pybullet_quietly():
         os.close(devnull)
 
 
+class FaultyPyBullet(RuntimeError):
+    """The installed PyBullet computes what the simulation relies on wrong (:func:`check_joint_reaction_forces`)."""
+
+
+#: The check of :func:`check_joint_reaction_forces`: a payload (kg) at a lever (m) from a horizontal hinge.
+CHECK_PAYLOAD, CHECK_LEVER = 1.5, 0.1
+#: The relative error of the weighed payload that the check allows.
+CHECK_TOLERANCE = 0.01
+
+
+def weigh_a_held_payload() -> tuple[float, float]:
+    """The force PyBullet reports at a fixed joint that carries a payload, and the payload's weight (N).
+
+    A hinge about x, driven by torque control with its velocity motor off (as the iiwa's joints are), holds a
+    link still; the payload sits on that link through a fixed joint with a force/torque sensor, ``CHECK_LEVER``
+    out along y. The hinge's torque is exactly the payload's moment, so nothing moves, and the sensor must read
+    the payload's weight.
+    """
+    p = import_pybullet()
+    g = 9.81
+    with stdout_to_stderr():
+        client = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -g, physicsClientId=client)
+        box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.02] * 3, physicsClientId=client)
+        body = p.createMultiBody(
+            baseMass=0, basePosition=[0, 0, 1], linkMasses=[1.0, CHECK_PAYLOAD],
+            linkCollisionShapeIndices=[box, box], linkVisualShapeIndices=[-1, -1],
+            linkPositions=[[0, 0, 0], [0, CHECK_LEVER, 0]], linkOrientations=[[0, 0, 0, 1]] * 2,
+            linkInertialFramePositions=[[0, 0, 0]] * 2, linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
+            linkParentIndices=[0, 1], linkJointTypes=[p.JOINT_REVOLUTE, p.JOINT_FIXED],
+            linkJointAxis=[[1, 0, 0], [0, 0, 1]], physicsClientId=client)
+        p.setJointMotorControl2(body, 0, p.VELOCITY_CONTROL, force=0, physicsClientId=client)
+        p.enableJointForceTorqueSensor(body, 1, True, physicsClientId=client)
+        for _ in range(10):
+            p.setJointMotorControl2(body, 0, p.TORQUE_CONTROL, force=CHECK_PAYLOAD * g * CHECK_LEVER,
+                                    physicsClientId=client)
+            p.stepSimulation(physicsClientId=client)
+        fx, fy, fz = p.getJointState(body, 1, physicsClientId=client)[2][:3]
+    finally:
+        p.disconnect(physicsClientId=client)
+    return float((fx * fx + fy * fy + fz * fz) ** 0.5), CHECK_PAYLOAD * g
+
+
+@cache
+def check_joint_reaction_forces() -> None:
+    """Refuse a PyBullet whose joints report their reaction forces wrong (once per process, about 20 ms).
+
+    PyBullet 3.2.6 and older add a torque-controlled joint's motor torque into the reaction of the joints after
+    it (fixed in 3.2.7 by bullet3 pull request 4583): the check's payload then weighs about twice its weight.
+    The wrist sensor is such a reading, and the finger law, the release and every metric rest on it, so with
+    such a build every handover would be wrong. :class:`~handover_tutorial.sim.world.World` calls this before
+    its first client connects. Raises :class:`FaultyPyBullet` naming the build and what to install.
+    """
+    reading, weight = weigh_a_held_payload()
+    if not abs(reading - weight) <= CHECK_TOLERANCE * weight:
+        try:
+            from importlib.metadata import version
+
+            build = f"pybullet {version('pybullet')}"
+        except Exception:  # a build without package metadata
+            build = "this pybullet"
+        raise FaultyPyBullet(
+            f"{build} reports joint reaction forces wrong: a {CHECK_PAYLOAD} kg payload held still weighed "
+            f"{reading:.2f} N instead of {weight:.2f} N. The simulated wrist sensor, the finger law and every "
+            "handover rest on that reading. Install pybullet 3.2.7 or newer from PyPI "
+            "(pip install 'pybullet>=3.2.7'); conda-forge's and the Linux distributions' pybullet 3.25 is built "
+            "from a Bullet that predates the fix.")
+
+
 def pybullet_data_path() -> Path:
     """The folder of ``pybullet_data`` (where the iiwa's ``kuka_iiwa/model.urdf`` lives)."""
     import pybullet_data

@@ -27,7 +27,7 @@ import os
 import sys
 import time
 
-from .bullet import import_pybullet, pybullet_data_path, stdout_to_stderr, urdf_path
+from .bullet import check_joint_reaction_forces, import_pybullet, pybullet_data_path, stdout_to_stderr, urdf_path
 
 p = import_pybullet()
 
@@ -95,6 +95,7 @@ class World:
             raise RuntimeError("this World is already open")
         if self.gui:
             check_display()
+        check_joint_reaction_forces()  # once per process: a PyBullet whose wrist sensor would read wrong stops here
         with stdout_to_stderr():
             self.client = p.connect(p.GUI if self.gui else p.DIRECT)
         if self.client < 0:
