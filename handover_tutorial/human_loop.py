@@ -244,6 +244,12 @@ class HumanLoopSession:
             return None
         record = self.loop.update()
         self._redraw_curve()
+        if self._panel is not None:
+            h, total = record.update, self.loop.settings.n_updates
+            self._panel.note = (
+                f"update {h} of {total}: your answers in this batch did not tell the handovers apart, so the "
+                "policy stays as it was" if record.kept_policy
+                else f"update {h} of {total} made: the next handovers come from the updated policy")
         return record
 
     # -- the next episode ------------------------------------------------------------------------------------
@@ -411,6 +417,7 @@ class HumanLoopSession:
         return self.widget._repr_mimebundle_(**kwargs)
 
     def policy_mean(self, speed: float) -> dict[str, float]:
-        """The current policy's mean ω by name (paper's units) at hand speed ``speed`` in m/s."""
+        """The current policy's mean ω by name (paper's units) at hand speed ``speed`` in m/s, as the robot
+        would run it: clipped to the safe bounds (the mean a + A s itself may lie beyond them)."""
         speed = params.validate_speed(speed)
-        return params.as_dict(self.policy.mean(np.array([[speed]]))[0])
+        return params.as_dict(params.clip_to_bounds(self.policy.mean(np.array([[speed]]))[0]))

@@ -300,8 +300,9 @@ def save_experiment_figures(summary: Mapping, out: str | pathlib.Path, examples:
 
 def plot_live_curve(history: Sequence, ax, *, first_batch: int | None = None) -> None:
     """Draw the learning curve so far on a matplotlib Axes: the GP's expected latent reward of each batch
-    (mean ± std over its L episodes, on the 1-10 scale) against E, the episodes rated before that update, with
-    the paper's figures (about 6.8 initially, about 8 after learning) for reference. Chapter 9 shows it live.
+    (mean ± std over its L episodes, on the 1-10 scale) against E, the episodes before that update (skipped ones
+    too), with the paper's figures (about 6.8 initially, about 8 after learning) for reference; a point is hollow
+    where the answers carried no information and the policy was kept. Chapter 9 shows it live.
 
     history: the loop's UpdateRecords; first_batch: L of the first batch, to say when the first point appears.
     """
@@ -317,6 +318,10 @@ def plot_live_curve(history: Sequence, ax, *, first_batch: int | None = None) ->
         std = np.array([u.expected_reward_std for u in history])
         ax.fill_between(e, mean - std, mean + std, color="C0", alpha=0.2, lw=0)
         ax.plot(e, mean, "o-", color="C0", label="your latent reward (GP), ± std of the batch")
+        kept = np.array([getattr(u, "kept_policy", False) for u in history])
+        if kept.any():  # the answers told the batch's handovers apart no better than a hundredth of a point
+            ax.plot(e[kept], mean[kept], "o", color="white", mec="C0", ms=7,
+                    label="no information in the answers: policy kept")
         ax.set_xlim(0, max(e.max() * 1.1, 1))
         ax.legend(loc="lower right", fontsize=8)
     else:
@@ -324,7 +329,7 @@ def plot_live_curve(history: Sequence, ax, *, first_batch: int | None = None) ->
         ax.text(0.5, 0.5, "the curve appears" + when, transform=ax.transAxes, ha="center", va="center")
         ax.set_xlim(0, first_batch or 1)
     ax.set_ylim(1, 10)
-    ax.set_xlabel("episodes rated before the update, E")
+    ax.set_xlabel("episodes before the update (answered or skipped), E")
     ax.set_ylabel("expected latent reward (1-10)")
     ax.set_title("learning from your feedback")
 

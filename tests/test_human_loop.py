@@ -374,3 +374,55 @@ def test_a_session_without_its_panel_says_the_same_when_its_log_changed(tmp_path
         session.answer(rating=8)
     with pytest.raises(ValueError, match="Run the session cell again"):
         session.answer(rating=8)
+
+
+@pytest.mark.parametrize("answer", [{"skip": True}, {"rating": 10}, {"rating": 1}])
+def test_answers_that_tell_no_handover_apart_keep_the_policy_and_say_so(tmp_path, answer):
+    session = make(tmp_path)
+    panel = session.panel  # the answers go through the rating panel, as the buttons' do
+    start = session.policy.copy()
+    for _ in range(SETTINGS.first_batch + SETTINGS.batch):
+        session.answer(**answer)
+    assert [u.kept_policy for u in session.history] == [True, True]
+    assert all(u.kl == 0.0 and u.eta is None for u in session.history)
+    assert same_policy(session.policy, start)  # C-REPS would have spent ε on thousandths of a point
+    assert "did not tell the handovers apart, so the policy stays as it was" in panel.status.value
+    assert "update 2 of 3" in panel.status.value
+    session.answer(**answer)  # an answer within a batch says only what was recorded
+    assert "update" not in panel.status.value
+
+
+def test_one_rating_among_skips_moves_the_policy_and_the_panel_says_it_was_updated(tmp_path):
+    session = make(tmp_path)
+    panel = session.panel
+    session.answer(rating=8)
+    for _ in range(SETTINGS.first_batch - 1):
+        session.answer(skip=True)
+    (update,) = session.history
+    assert not update.kept_policy and update.kl == pytest.approx(SETTINGS.epsilon, rel=0.01)
+    assert "update 1 of 3 made" in panel.status.value
+
+
+def test_the_policy_mean_shown_is_the_one_the_robot_runs_inside_the_safe_bounds(tmp_path):
+    session = make(tmp_path)
+    session.loop.policy.a[params.NAMES.index("d_max")] = 900.0  # a mean beyond the 800 mm bound
+    shown = session.policy_mean(0.5)
+    assert shown["d_max"] == 800.0
+    assert all(params.LOWER[k] <= shown[n] <= params.UPPER[k] for k, n in enumerate(params.NAMES))
+
+
+def test_the_live_curve_marks_an_update_that_kept_the_policy(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    session = make(tmp_path)
+    for _ in range(SETTINGS.first_batch):
+        session.answer(skip=True)
+    fig, ax = plt.subplots()
+    plot_live_curve(session.history, ax, first_batch=SETTINGS.first_batch)
+    labels = [text.get_text() for text in ax.get_legend().get_texts()]
+    plt.close(fig)
+    assert "no information in the answers: policy kept" in labels
+    assert ax.get_xlabel() == "episodes before the update (answered or skipped), E"

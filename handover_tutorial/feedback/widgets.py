@@ -220,6 +220,9 @@ class RatingPanel:
         #: on_log_changed(error) -> the message to show when the log changed on disk under this panel (another
         #: notebook writes to it); by default the log's own, which tells a script to open the log again.
         self.on_log_changed = on_log_changed
+        #: What on_answer has to add to the status line after an answer (e.g. that the policy was updated);
+        #: cleared before each on_answer call.
+        self.note = ""
 
         self.label = widgets.HTML(value="")
         self.label.add_class("handover-episode-label")
@@ -361,6 +364,7 @@ class RatingPanel:
         for button in self.buttons:  # a second click while the next episode is prepared would rate it blind
             button.disabled = True
         self.status.value = f"recorded: {html.escape(said)} &nbsp;–&nbsp; preparing the next episode …"
+        self.note = ""
         try:
             following = self.on_answer(records)
         except BaseException as exc:  # a Ctrl-C (KeyboardInterrupt) too: the panel must not be left half-way
@@ -374,7 +378,8 @@ class RatingPanel:
             self.view = None
             self.closed_reason = "your last answer is saved; run the cell again to resume from the log"
             raise
-        self.status.value = f"recorded: {html.escape(said)}"
+        self.status.value = f"recorded: {html.escape(said)}" + (f" &nbsp;–&nbsp; {html.escape(self.note)}"
+                                                                  if self.note else "")
         if following is None:
             self.finish()
         else:

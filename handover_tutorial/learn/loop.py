@@ -38,7 +38,7 @@ from threadpoolctl import threadpool_limits
 
 from handover_tutorial import params
 from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, is_record, to_gp_data
-from handover_tutorial.learn.creps import creps_update
+from handover_tutorial.learn.creps import CrepsDiagnostics, creps_update
 from handover_tutorial.learn.gp import RATING_SCALE_MIDDLE, LatentRewardGP
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
@@ -122,6 +122,14 @@ class Proposal:
     omega: np.ndarray
 
 
+#: Artificial rewards whose standard deviation is below this (points on the 1-10 scale) carry no information:
+#: C-REPS standardises its rewards, and would spend its whole KL bound ε on differences of a thousandth of a
+#: point (every answer a 10 gives such a GP: it leans back towards its prior mean between the episodes, by
+#: 0.002-0.005 points). The loop then keeps the policy as it was (:attr:`UpdateRecord.kept_policy`). In the
+#: paper's experiment the rewards differ by tenths of a point and more.
+NEGLIGIBLE_REWARD_SPREAD = 0.01
+
+
 @dataclass
 class UpdateRecord:
     """What the loop measured just before one policy update."""
@@ -140,6 +148,13 @@ class UpdateRecord:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @property
+    def kept_policy(self) -> bool:
+        """True when the update left π as it was: the artificial rewards did not differ by
+        :data:`NEGLIGIBLE_REWARD_SPREAD` (every answer skipped, all "same", or every episode rated alike);
+        then ``kl`` is 0 and ``eta`` None."""
+        return self.policy_after == self.policy_before
 
 
 @dataclass
@@ -354,7 +369,14 @@ class LearningLoop:
         else:
             rewards, _ = gp.predict(artificial)
         before = self.policy.to_dict()
-        self.policy, diagnostics = creps_update(self.policy, contexts, omegas, rewards, settings.epsilon)
+        if np.std(rewards) < NEGLIGIBLE_REWARD_SPREAD:
+            # No information: the policy stays, and its weights are uniform (KL 0, every sample counts).
+            q = len(rewards)
+            diagnostics = CrepsDiagnostics(eta=np.inf, theta=np.zeros(0), kl=0.0, effective_sample_size=float(q),
+                                           dual=np.nan, success=True, n_iterations=0, weights=np.full(q, 1.0 / q),
+                                           message="skipped: the artificial rewards do not differ")
+        else:
+            self.policy, diagnostics = creps_update(self.policy, contexts, omegas, rewards, settings.epsilon)
 
         record = UpdateRecord(
             update=self.update_index + 1,
