@@ -262,6 +262,11 @@ def test_rate_rejects_bad_answers_and_leaves_the_file_alone(two_logged, kwargs, 
     assert two_logged.path.read_bytes() == before
 
 
+def test_rate_takes_numpys_true_for_a_skip_as_the_session_does_for_render(two_logged):
+    (record,) = rate(two_logged, 1, skip=np.True_)
+    assert record == Skip(1) and FeedbackLog(two_logged.path).feedback == (Skip(1),)
+
+
 def test_rate_rejects_an_unknown_episode(two_logged):
     before = two_logged.path.read_bytes()
     with pytest.raises(ValueError, match="7"):

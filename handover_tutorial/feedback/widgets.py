@@ -66,8 +66,9 @@ def rate(
 
     Every value is checked before anything is written: on a ValueError the log file is unchanged.
     """
-    if not isinstance(skip, bool):
+    if not isinstance(skip, bool | np.bool_):
         raise ValueError(f"skip = {skip!r} must be True or False")
+    skip = bool(skip)
     log.episode(episode_id)  # ValueError naming the logged ids when the episode is unknown
     if skip and (rating is not None or preference is not None):
         raise ValueError(

@@ -143,7 +143,7 @@ class UpdateRecord:
     policy_after: dict  # π after the C-REPS update
     kl: float  # KL of the C-REPS weights (≈ ε when the bound is active)
     effective_sample_size: float
-    eta: float | None  # None when the rewards were constant (uniform weights)
+    eta: float | None  # None when the rewards did not differ (uniform weights; see kept_policy)
     hyperparameters: dict
 
     def to_dict(self) -> dict:
