@@ -247,9 +247,10 @@ class HumanLoopSession:
         if self._panel is not None:
             h, total = record.update, self.loop.settings.n_updates
             self._panel.note = (
-                f"update {h} of {total}: your answers in this batch did not tell the handovers apart, so the "
-                "policy stays as it was" if record.kept_policy
-                else f"update {h} of {total} made: the next handovers come from the updated policy")
+                f"update {h} of {total}: the GP, fitted to all your answers so far, tells the handovers apart by "
+                "less than a hundredth of a point, so the policy stays as it was" if record.kept_policy
+                else f"update {h} of {total} made" + (", the last one" if self.loop.done
+                                                      else ": the next handovers come from the updated policy"))
         return record
 
     # -- the next episode ------------------------------------------------------------------------------------

@@ -386,7 +386,7 @@ def test_answers_that_tell_no_handover_apart_keep_the_policy_and_say_so(tmp_path
     assert [u.kept_policy for u in session.history] == [True, True]
     assert all(u.kl == 0.0 and u.eta is None for u in session.history)
     assert same_policy(session.policy, start)  # C-REPS would have spent ε on thousandths of a point
-    assert "did not tell the handovers apart, so the policy stays as it was" in panel.status.value
+    assert "tells the handovers apart by less than a hundredth of a point, so the policy stays" in panel.status.value
     assert "update 2 of 3" in panel.status.value
     session.answer(**answer)  # an answer within a batch says only what was recorded
     assert "update" not in panel.status.value
@@ -400,7 +400,11 @@ def test_one_rating_among_skips_moves_the_policy_and_the_panel_says_it_was_updat
         session.answer(skip=True)
     (update,) = session.history
     assert not update.kept_policy and update.kl == pytest.approx(SETTINGS.epsilon, rel=0.01)
-    assert "update 1 of 3 made" in panel.status.value
+    assert "update 1 of 3 made: the next handovers come from the updated policy" in panel.status.value
+    # Quick handovers rated high, slow ones low: the GP sees the stiffness along x matter.
+    for _ in range(SETTINGS.batch * 2):
+        session.answer(rating=int(np.clip(round(11 - 6 * session.current_episode.metrics.handover_time), 1, 10)))
+    assert session.current is None and "update 3 of 3 made, the last one" in panel.status.value
 
 
 def test_the_policy_mean_shown_is_the_one_the_robot_runs_inside_the_safe_bounds(tmp_path):

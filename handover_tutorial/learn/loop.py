@@ -124,9 +124,10 @@ class Proposal:
 
 #: Artificial rewards whose standard deviation is below this (points on the 1-10 scale) carry no information:
 #: C-REPS standardises its rewards, and would spend its whole KL bound ε on differences of a thousandth of a
-#: point (every answer a 10 gives such a GP: it leans back towards its prior mean between the episodes, by
-#: 0.002-0.005 points). The loop then keeps the policy as it was (:attr:`UpdateRecord.kept_policy`). In the
-#: paper's experiment the rewards differ by tenths of a point and more.
+#: point. Every answer a 10 gives such a GP (it leans back towards its prior mean between the episodes, by
+#: 0.002-0.005 points), and so do a few ratings that its evidence takes for noise (the signal variance at its
+#: floor). The loop then keeps the policy as it was (:attr:`UpdateRecord.kept_policy`). In the paper's
+#: experiment the rewards differ by tenths of a point and more (0.067 at the least, over trials 0-19).
 NEGLIGIBLE_REWARD_SPREAD = 0.01
 
 
@@ -152,8 +153,8 @@ class UpdateRecord:
     @property
     def kept_policy(self) -> bool:
         """True when the update left π as it was: the artificial rewards did not differ by
-        :data:`NEGLIGIBLE_REWARD_SPREAD` (every answer skipped, all "same", or every episode rated alike);
-        then ``kl`` is 0 and ``eta`` None."""
+        :data:`NEGLIGIBLE_REWARD_SPREAD` (every answer skipped, all "same", every episode rated alike, or
+        answers the GP takes for noise); then ``kl`` is 0 and ``eta`` None."""
         return self.policy_after == self.policy_before
 
 
