@@ -154,8 +154,8 @@ def test_a_relative_out_dir_is_the_callers_folder_for_every_worker(tmp_path, mon
 
 def test_a_failed_trial_keeps_the_finished_initial_evaluation_for_a_resume(tmp_path):
     def fails_in_the_trials(episode_id, context, omega, seed):
-        if episode_id == 5:  # the evaluation's 3 episodes have ids 0-2
-            time.sleep(0.3)
+        if episode_id == 5:  # the evaluation's 3 episodes have ids 0-2, and take milliseconds
+            time.sleep(1.0)
             raise RuntimeError("the simulator crashed")
         return synthetic_handover(episode_id, context, omega, seed)
 

@@ -142,7 +142,7 @@ def test_a_trial_failing_on_an_executor_cancels_the_rest_and_leaves_none_running
             started.add(seed)
         if seed == 10:
             raise ValueError("bad answer in the rater")
-        time.sleep(0.5)  # long enough that the worker cannot start a third trial before the rest are cancelled
+        time.sleep(1.0)  # long enough that the worker cannot start a third trial before the rest are cancelled
         with lock:
             finished.add(seed)
         return seed
