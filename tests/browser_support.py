@@ -173,7 +173,15 @@ class JupyterLab:
         """
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            for kernel in self.api("api/kernels"):
+            try:
+                kernels = self.api("api/kernels")
+            except urllib.error.HTTPError as error:
+                # jupyter_server answers 500 when it lists a kernel that is still starting (its last_activity
+                # is not set yet: a TraitError in its kernel model); a moment later the list is whole.
+                if error.code < 500:
+                    raise
+                kernels = []
+            for kernel in kernels:
                 if kernel.get("execution_state") == "idle" and kernel.get("connections", 0) >= 1:
                     return kernel
             time.sleep(0.25)
