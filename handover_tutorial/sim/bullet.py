@@ -1,8 +1,11 @@
-"""Importing PyBullet without touching stdout, and finding the URDFs (chapter 1, "PyBullet and the iiwa").
+"""Importing PyBullet without touching stdout, checking it, and finding the URDFs (chapter 1, "PyBullet and the
+iiwa").
 
 PyBullet's C core greets with "pybullet build time: ..." on import, and some builds print it with C ``printf``
 to file descriptor 1. The command line prints JSON on stdout, so every module of :mod:`handover_tutorial.sim`
 imports PyBullet through :func:`import_pybullet`, which points fd 1 at fd 2 for the duration of the import.
+:func:`check_joint_reaction_forces` refuses a build whose joints report their reaction forces wrong, which the
+wrist sensor would inherit.
 """
 
 from __future__ import annotations
