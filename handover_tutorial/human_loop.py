@@ -245,12 +245,14 @@ class HumanLoopSession:
         record = self.loop.update()
         self._redraw_curve()
         if self._panel is not None:
-            h, total = record.update, self.loop.settings.n_updates
-            self._panel.note = (
-                f"update {h} of {total}: the GP, fitted to all your answers so far, tells the handovers apart by "
-                "less than a hundredth of a point, so the policy stays as it was" if record.kept_policy
-                else f"update {h} of {total} made" + (", the last one" if self.loop.done
-                                                      else ": the next handovers come from the updated policy"))
+            update = f"update {record.update} of {self.loop.settings.n_updates}"
+            if record.kept_policy:
+                self._panel.note = (f"{update}: the GP, fitted to all your answers so far, tells the handovers "
+                                    "apart by less than a hundredth of a point, so the policy stays as it was")
+            elif self.loop.done:
+                self._panel.note = f"{update} made, the last one"
+            else:
+                self._panel.note = f"{update} made: the next handovers come from the updated policy"
         return record
 
     # -- the next episode ------------------------------------------------------------------------------------

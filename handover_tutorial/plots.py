@@ -318,7 +318,7 @@ def plot_live_curve(history: Sequence, ax, *, first_batch: int | None = None) ->
         std = np.array([u.expected_reward_std for u in history])
         ax.fill_between(e, mean - std, mean + std, color="C0", alpha=0.2, lw=0)
         ax.plot(e, mean, "o-", color="C0", label="your latent reward (GP), ± std of the batch")
-        kept = np.array([getattr(u, "kept_policy", False) for u in history])
+        kept = np.array([u.kept_policy for u in history])
         if kept.any():  # the answers told the batch's handovers apart no better than a hundredth of a point
             ax.plot(e[kept], mean[kept], "o", color="white", mec="C0", ms=7,
                     label="no information in the answers: policy kept")

@@ -38,7 +38,7 @@ from threadpoolctl import threadpool_limits
 
 from handover_tutorial import params
 from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, is_record, to_gp_data
-from handover_tutorial.learn.creps import CrepsDiagnostics, creps_update
+from handover_tutorial.learn.creps import creps_update
 from handover_tutorial.learn.gp import RATING_SCALE_MIDDLE, LatentRewardGP
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
@@ -371,13 +371,11 @@ class LearningLoop:
             rewards, _ = gp.predict(artificial)
         before = self.policy.to_dict()
         if np.std(rewards) < NEGLIGIBLE_REWARD_SPREAD:
-            # No information: the policy stays, and its weights are uniform (KL 0, every sample counts).
-            q = len(rewards)
-            diagnostics = CrepsDiagnostics(eta=np.inf, theta=np.zeros(0), kl=0.0, effective_sample_size=float(q),
-                                           dual=np.nan, success=True, n_iterations=0, weights=np.full(q, 1.0 / q),
-                                           message="skipped: the artificial rewards do not differ")
+            # No information: the policy stays, as with uniform weights (KL 0, every sample counts, no η).
+            kl, ess, eta = 0.0, float(len(rewards)), np.inf
         else:
             self.policy, diagnostics = creps_update(self.policy, contexts, omegas, rewards, settings.epsilon)
+            kl, ess, eta = diagnostics.kl, diagnostics.effective_sample_size, diagnostics.eta
 
         record = UpdateRecord(
             update=self.update_index + 1,
@@ -387,9 +385,9 @@ class LearningLoop:
             true_quality=float(np.mean(truths)) if truths else None,
             policy_before=before,
             policy_after=self.policy.to_dict(),
-            kl=float(diagnostics.kl),
-            effective_sample_size=float(diagnostics.effective_sample_size),
-            eta=float(diagnostics.eta) if np.isfinite(diagnostics.eta) else None,
+            kl=float(kl),
+            effective_sample_size=float(ess),
+            eta=float(eta) if np.isfinite(eta) else None,
             hyperparameters=_json_ready(gp.hyperparameters),
         )
         self.history.append(record)
