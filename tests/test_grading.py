@@ -116,9 +116,24 @@ def _result(graded, name) -> Graded:
     return result
 
 
-def test_the_exercise_chapters_are_graded():
-    names = {path.stem for path in GRADED}
-    assert {"06_gp_latent_reward", "07_creps"} <= names, f"graded chapters: {sorted(names)}"
+def test_the_readme_names_the_graded_chapters_and_their_points():
+    """The README's chapter table lists graded exercises, with their points, for exactly the chapters that have
+    graded cells: "–" for a chapter without, else "...; ... (N points)"."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    table = readme[readme.index("## The chapters"):]
+    table = table[:table.index("\n## ")]
+    rows = [line.split("|")[1:-1] for line in table.splitlines() if line.startswith("| ")
+            and line.split("|")[1].strip()[:1].isdigit()]
+    listed = {int(row[0].split()[0]): row[-1].strip() for row in rows}
+    assert set(listed) == set(range(1, len(ALL) + 1)), f"the README's chapter table lists {sorted(listed)}"
+    for path in ALL:
+        number = int(path.stem[:2])
+        points = sum(_nbgrader(cell).get("points", 0) for cell in _load(path)["cells"] if _nbgrader(cell).get("grade"))
+        if not points:
+            assert listed[number] == "–", f"chapter {number} has no graded cell, the README lists {listed[number]!r}"
+        else:
+            assert listed[number].endswith(f"({points} points)"), (
+                f"chapter {number}'s graded cells carry {points} points, the README lists {listed[number]!r}")
 
 
 def test_config_points_the_source_at_the_chapter_folders():

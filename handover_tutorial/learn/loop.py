@@ -356,14 +356,7 @@ class LearningLoop:
         latent = np.asarray(gp.latent_reward)[newest]
         truths = [q for q in self.true_qualities[newest] if q is not None]
 
-        # μ̂(s): the contexts observed so far, resampled.
-        observed = np.array(self.contexts)
-        contexts = observed[self.rng.integers(len(observed), size=settings.n_artificial)]
-        # The samples are clipped to the safe bounds, as the robot would run them, and C-REPS fits the clipped
-        # ones. Near a bound that narrows Σ a little at each update even where the rewards say nothing (at the
-        # initial policy about 11% of the d_max draws are clipped, and an unweighted refit shrinks its standard
-        # deviation to 0.9 of what it was). Fitting the unclipped draws instead is the other defensible choice.
-        omegas = self.policy.sample(contexts, self.rng)
+        contexts, omegas = artificial_samples(self.policy, np.array(self.contexts), settings.n_artificial, self.rng)
         artificial = self.input_scaling(contexts, omegas)
         if settings.artificial_rewards == "sample":
             rewards = gp.sample(artificial, self.rng)
@@ -488,6 +481,24 @@ def run_trial(
             error.add_note(f"in update {loop.update_index + 1} of the trial of seed {loop.seed}")
             raise
     return TrialResult(seed=loop.seed, updates=loop.history, policy=loop.policy.to_dict(), episodes=episodes)
+
+
+def artificial_samples(policy: LinearGaussianPolicy, observed_contexts, n: int,
+                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The Q artificial pairs of one update: contexts s_j ~ μ̂(s), the contexts observed so far resampled
+    uniformly with replacement, and ω_j ~ π(ω|s_j) = N(a + A s_j, Σ), clipped as the robot would run them.
+
+    policy: π; observed_contexts: (E, d_s), every episode's context so far; n: Q; rng: draws the indices first,
+    then the parameters. Returns contexts (n, d_s) and omegas (n, d_ω).
+
+    C-REPS fits the clipped draws. Near a bound that narrows Σ a little at each update even where the rewards
+    say nothing (at the initial policy about 11% of the d_max draws are clipped, and an unweighted refit shrinks
+    its standard deviation to 0.9 of what it was). Fitting the unclipped draws instead is the other defensible
+    choice.
+    """
+    observed = policy.as_contexts(observed_contexts)
+    contexts = observed[rng.integers(len(observed), size=n)]
+    return contexts, policy.sample(contexts, rng)
 
 
 def fewest_artificial_samples(dim_omega: int, dim_context: int) -> int:
