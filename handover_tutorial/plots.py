@@ -15,6 +15,7 @@ import math
 import pathlib
 from collections.abc import Mapping, Sequence
 
+import matplotlib.colors as mcolors
 import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
@@ -22,6 +23,21 @@ from scipy import stats
 from handover_tutorial import params as P
 from handover_tutorial.files import write_whole
 from handover_tutorial.params import PAPER_FINAL_REWARD, PAPER_INITIAL_REWARD
+
+#: The colours of the experiment's figures, by what they show: the Okabe-Ito palette, which stays apart under
+#: the common colour-vision deficiencies. Every figure also tells its series apart by line style or marker, so
+#: that none needs colour to be read.
+COLORS = {
+    "gp": "#0072B2",  # blue: the GP's estimate, the learned policy
+    "true_quality": "#D55E00",  # vermillion: the simulated person's true quality
+    "evaluation": "black",  # the unrated episodes that measure a policy
+    "paper": "0.45",  # grey: the paper's figures
+    "rate": "#CC79A7",  # reddish purple: the force rate
+}
+#: Fx, Fy, Fz of the wrist force: colour and line style each.
+FORCE_STYLES = (("#0072B2", "-"), ("#E69F00", "--"), ("#009E73", ":"))
+#: One marker per trial (they repeat after ten, with other colours).
+TRIAL_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
 
 
 def confidence_band(curves: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -60,14 +76,17 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 4))
     E = np.asarray(trials[0]["episodes"])
-    for key, label, color in (("expected_reward", "GP expected latent reward", "C0"),
-                              ("true_quality", "true quality (simulated rater)", "C1")):
+    for key, label, color, style in (("expected_reward", "GP expected latent reward", COLORS["gp"], "-o"),
+                                     ("true_quality", "true quality (simulated rater)", COLORS["true_quality"],
+                                      "--^")):
         values = [t[key] for t in trials]
         if any(v is None for curve in values for v in curve):
             continue
         mean, low, high = confidence_band(np.array(values, dtype=float))
-        ax.plot(E, mean, "-o", color=color, label=label, ms=3)
-        ax.fill_between(E, low, high, color=color, alpha=0.2, lw=0)
+        ax.plot(E, mean, style, color=color, label=label, ms=3.5)
+        # The band's edges in the line's own style, so that two overlapping bands can be told apart.
+        ax.fill_between(E, low, high, facecolor=mcolors.to_rgba(color, 0.15), edgecolor=color, lw=0.6,
+                        ls=style[:-1])
     evaluation = summary.get("evaluation")
     if evaluation:
         # The initial policy ran the first batch; the learned one would run the batch after the last update.
@@ -76,25 +95,26 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
         initial = evaluation["initial_policy"]
         learned = [t["learned_policy_evaluation"] for t in trials]
         after = E[-1] + summary.get("settings", {}).get("batch", 0)
-        ax.errorbar([E[0]], [initial["mean"]], yerr=[[1.96 * (initial["sem"] or 0.0)]], fmt="s", color="C2",
-                    ms=5, capsize=3)
+        ax.errorbar([E[0]], [initial["mean"]], yerr=[[1.96 * (initial["sem"] or 0.0)]], fmt="s",
+                    color=COLORS["evaluation"], ms=5, capsize=3)
         if len(learned) == 1:
             mean = np.array([learned[0]["mean"]])
             yerr = [[1.96 * (learned[0].get("sem") or 0.0)]]
         else:
             mean, low, high = confidence_band(np.array([[e["mean"]] for e in learned]))
             yerr = np.vstack([mean - low, high - mean])  # (2, 1): numpy before 2.4 warns on a list of arrays
-        ax.errorbar([after], mean, yerr=yerr, fmt="s", color="C2", ms=5, capsize=3,
+        ax.errorbar([after], mean, yerr=yerr, fmt="s", color=COLORS["evaluation"], ms=5, capsize=3,
                     label=f"true quality on {evaluation['n_episodes']} unrated episodes: initial, learned")
     if paper:
-        ax.axhline(summary.get("paper", {}).get("initial_reward", 6.8), color="grey", ls=":", lw=1)
-        ax.axhline(summary.get("paper", {}).get("final_reward", 8.0), color="grey", ls="--", lw=1,
-                   label="paper: 6.8 initial, ~8 learned")
+        initial_level = summary.get("paper", {}).get("initial_reward", PAPER_INITIAL_REWARD)
+        final_level = summary.get("paper", {}).get("final_reward", PAPER_FINAL_REWARD)
+        ax.axhline(initial_level, color=COLORS["paper"], ls=":", lw=1, label=f"paper: initial, {initial_level:g}")
+        ax.axhline(final_level, color=COLORS["paper"], ls="-.", lw=1, label=f"paper: after learning, ~{final_level:g}")
     ax.set_xlabel("episodes used for the update, E")
     ax.set_ylabel("reward (1-10)")
     ax.set_title("learning in one trial" if len(trials) == 1 else
                  f"learning over {len(trials)} trials, mean and 95% band")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     return ax.figure
 
 
@@ -122,8 +142,8 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
         ax = axes[k]
         ax.plot(speeds, init[:, k], color="grey", ls="--", label="initial")
         for line in lines:
-            ax.plot(speeds, line[:, k], color="C0", alpha=0.3, lw=1)
-        ax.plot(speeds, lines[:, :, k].mean(axis=0), color="C0", lw=2, label="learned (mean of trials)")
+            ax.plot(speeds, line[:, k], color=COLORS["gp"], alpha=0.3, lw=1)
+        ax.plot(speeds, lines[:, :, k].mean(axis=0), color=COLORS["gp"], lw=2, label="learned (mean of trials)")
         if paper:
             ref = P.PAPER_LEARNED_MEAN[p.name] + speeds * P.PAPER_LEARNED_SLOPE[p.name]
             about = p.name in P.PAPER_LEARNED_APPROXIMATE  # "almost 100 N/m lower": no exact figure
@@ -131,7 +151,7 @@ def policy_parameters(initial: Mapping, learned: Sequence[Mapping], fig=None, *,
                     label="paper (about)" if about else "paper")
         ax.set_title(f"{p.name} [{p.unit}]", fontsize=9)
         ax.set_xlabel("hand speed s [m/s]", fontsize=8)
-        ax.axhspan(p.low, p.high, color="0.95", zorder=-1, label="safe range (samples clipped to it)")
+        ax.axhspan(p.low, p.high, color="0.9", zorder=-1, label="safe range (samples clipped to it)")
     # One legend for all panels, in the eighth, empty one ("paper (about)" appears only on some panels).
     entries = {}
     for ax in axes[:-1]:
@@ -198,17 +218,17 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
         t_end = min(t0 + window, release + 0.05) if release is not None else t0 + window
         keep = (t_log >= t0) & (t_log <= t_end)
         ax_f, ax_r = axes[0, k], axes[1, k]
-        for axis, name in enumerate("xyz"):
-            ax_f.plot(t_log[keep] - origin, force_log[keep, axis], lw=1, label=f"F{name}")
+        for axis, (name, (color, style)) in enumerate(zip("xyz", FORCE_STYLES, strict=True)):
+            ax_f.plot(t_log[keep] - origin, force_log[keep, axis], color=color, ls=style, lw=1.2, label=f"F{name}")
         ax_f.plot(t_log[keep] - origin, magnitude[keep], color="k", lw=1.5, label="|F|")
         ax_f.set_title(f"{label}\n{ep.metrics.outcome}, s = {ep.speed:.2f} m/s", fontsize=9)
         if rate is not None:
             shown = (t_rate >= t0) & (t_rate <= t_end)
-            ax_r.plot(t_rate[shown] - origin, rate[shown], color="C3", lw=1)
+            ax_r.plot(t_rate[shown] - origin, rate[shown], color=COLORS["rate"], lw=1.2)
         ax_r.set_xlabel("time from contact [s]" if start is not None else "time [s]")
     axes[0, 0].set_ylabel("force [N]")
     axes[1, 0].set_ylabel("d|F|/dt [N/s]")
-    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -236,14 +256,20 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
         fig = plt.figure(figsize=(12, 5.5))
     columns = (len(names) + 1) // 2
     axes = fig.subplots(2, columns, sharex=True, sharey=True).ravel()
-    # One colour per trial: the default cycle for up to 10 trials, then 20 distinct ones, then a colour ramp.
+    # One marker and one colour per trial: up to ten trials the colour-blind-safe cycle, then 20 distinct colours,
+    # then a colour ramp; the markers repeat after ten.
     n = len(trials)
-    palette = plt.get_cmap("tab10" if n <= 10 else "tab20" if n <= 20 else "viridis")
-    colors = [palette(i) for i in range(n)] if n <= 20 else [palette(i / (n - 1)) for i in range(n)]
+    if n <= 10:
+        colors = plt.style.library["tableau-colorblind10"]["axes.prop_cycle"].by_key()["color"][:n]
+    else:
+        palette = plt.get_cmap("tab20" if n <= 20 else "viridis")
+        colors = [palette(i) for i in range(n)] if n <= 20 else [palette(i / (n - 1)) for i in range(n)]
+    markers = [TRIAL_MARKERS[i % len(TRIAL_MARKERS)] for i in range(n)]
     for k, name in enumerate(names):
         ax = axes[k]
-        for trial, ell, color in zip(trials, scales, colors, strict=True):
-            ax.plot(trial["episodes"], ell[:, k], "-o", ms=2.5, lw=1, color=color, label=f"trial {trial['seed']}")
+        for trial, ell, color, marker in zip(trials, scales, colors, markers, strict=True):
+            ax.plot(trial["episodes"], ell[:, k], "-", marker=marker, ms=3.5, lw=1, color=color,
+                    label=f"trial {trial['seed']}")
         for level in bounds:
             ax.axhline(level, color="grey", ls="--", lw=0.8)
         ax.set_yscale("log")
@@ -259,7 +285,7 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
     fig.tight_layout()
     # Beside the panels, so that many trials do not cover them.
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7,
+    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
                ncol=max(1, math.ceil(n / 20)))
     return fig
 
@@ -308,7 +334,7 @@ def plot_live_curve(history: Sequence, ax, *, first_batch: int | None = None) ->
     """
     ax.clear()
     ax.axhline(PAPER_INITIAL_REWARD, color="0.6", ls=":", lw=1)
-    ax.axhline(PAPER_FINAL_REWARD, color="0.6", ls="--", lw=1)
+    ax.axhline(PAPER_FINAL_REWARD, color="0.6", ls="-.", lw=1)
     marks = ((PAPER_INITIAL_REWARD, " paper: initial policy"), (PAPER_FINAL_REWARD, " paper: after learning"))
     for level, label in marks:
         ax.text(0.01, level, label, transform=ax.get_yaxis_transform(), va="bottom", fontsize=8, color="0.4")

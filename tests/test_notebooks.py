@@ -55,6 +55,18 @@ def test_committed_without_outputs(path):
 
 
 @pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
+def test_every_cell_has_its_own_id(path):
+    """nbformat 4.5 cells carry an id (nbformat warns about a missing one and will refuse it), unique in the
+    notebook: JupyterLab's collaboration and nbgrader's cell tracking rely on it."""
+    notebook = _load(path)
+    assert (notebook["nbformat"], notebook["nbformat_minor"]) >= (4, 5), path.name
+    ids = [cell.get("id") for cell in notebook["cells"]]
+    missing = [k for k, cell_id in enumerate(ids) if not cell_id]
+    assert not missing, f"{path.name}: cells {missing} have no id"
+    assert len(set(ids)) == len(ids), f"{path.name}: repeated cell ids"
+
+
+@pytest.mark.parametrize("path", CHAPTERS, ids=IDS)
 def test_first_code_cell_checks_the_version(path):
     first = _source(_code_cells(_load(path))[0])
     assert "handover_tutorial.__version__" in first, f"{path.name}: the first code cell does not read the version"

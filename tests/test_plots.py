@@ -139,3 +139,52 @@ def test_figures_and_the_table_say_what_is_wrong_with_a_summary_that_is_not_one(
             call({"settings": {}, "trials": []})
     plt.close("all")
     assert list(tmp_path.iterdir()) == []
+
+
+def _drawn_style(handle) -> tuple:
+    """What tells a legend entry apart without its colour: line style, marker and width."""
+    if isinstance(handle, matplotlib.container.ErrorbarContainer):
+        handle = handle.lines[0]
+    if isinstance(handle, matplotlib.lines.Line2D):
+        # The dash pattern itself: get_linestyle() calls every custom pattern "--".
+        dashes = getattr(handle, "_unscaled_dash_pattern", handle.get_linestyle())
+        return ("line", str(dashes), handle.get_marker(), round(handle.get_linewidth(), 1))
+    return ("area", type(handle).__name__)  # a shaded range: one per figure
+
+
+def _assert_apart_without_colour(fig, where: str) -> None:
+    handles = []
+    for legend in [ax.get_legend() for ax in fig.axes if ax.get_legend()] + list(fig.legends):
+        handles += [(text.get_text(), handle) for text, handle in zip(legend.get_texts(), legend.legend_handles,
+                                                                     strict=True)]
+    assert len(handles) >= 2, where
+    styles = {}
+    for label, handle in handles:
+        styles.setdefault(_drawn_style(handle), []).append(label)
+    alike = [labels for labels in styles.values() if len(labels) > 1]
+    assert not alike, f"{where}: entries told apart by colour alone: {alike}"
+
+
+def test_every_series_of_the_experiment_s_figures_is_told_apart_without_colour():
+    """A reader who cannot tell the colours apart (about one man in twelve) can still read every legend."""
+    from handover_tutorial import params as P
+    from handover_tutorial.experiment import run_experiment
+    from handover_tutorial.learn.loop import LoopSettings
+
+    def handover(episode_id, context, omega, seed):  # a smooth synthetic quality: only the figures matter here
+        slope = float(omega[P.NAMES.index("finger_slope")])
+        return {"speed": float(context[0]),
+                "metrics": {"handover_time": 0.45 + 0.05 * slope, "peak_force": 25 + 4 * slope, "peak_torque": 3.0,
+                            "peak_force_rate": 150 + 20 * slope, "time_to_peak_force": 0.2, "outcome": "success"}}
+
+    settings = LoopSettings(n_updates=2, first_batch=8, batch=4, n_artificial=60, gp_restarts=1,
+                            optimize_hyperparameters=True)
+    summary = run_experiment(5, 2, seed=0, settings=settings, runner=handover, evaluation_episodes=3)
+    figures = {"learning_curve": plots.learning_curve(summary).figure,
+               "gp_length_scales": plots.gp_length_scales(summary),
+               "handover_forces": plots.handover_forces({"static": run_episode(None, 0.15, seed=0)})}
+    initial = {"a": summary["initial_mean"], "A": [[0.0]] * P.DIM}
+    figures["policy_parameters"] = plots.policy_parameters(initial, [t["policies"][-1] for t in summary["trials"]])
+    for name, fig in figures.items():
+        _assert_apart_without_colour(fig, name)
+        plt.close(fig)
