@@ -86,9 +86,15 @@ def test_rating_and_comparison_clicks_reach_the_log(lab, tmp_path):
             expect(page.locator(".handover-status")).to_contain_text("rated episode 0: 7/10")
             assert {"kind": "rating", "episode_id": 0, "value": 7} in answers_in(log)
 
+            # The keyboard goes on from the answer just given: the new episode's "7" has the focus, and four
+            # Tabs (8, 9, 10, better) and Space answer without a mouse.
             better = page.locator(".handover-better")
             expect(better).to_be_enabled(timeout=10_000)
-            better.click()
+            expect(page.locator(".handover-panel .handover-rate-7")).to_be_focused(timeout=10_000)
+            for _ in range(4):
+                page.keyboard.press("Tab")
+            expect(better).to_be_focused()
+            page.keyboard.press("Space")
             expect(label).to_contain_text("episode 2", timeout=60_000)
             expect(page.locator(".handover-status")).to_contain_text("episode 1 better than episode 0")
             answers = wait_for(
@@ -99,6 +105,13 @@ def test_rating_and_comparison_clicks_reach_the_log(lab, tmp_path):
                 {"kind": "preference", "better": 1, "worse": 0},
             ]
             expect(page.locator(".handover-error")).to_have_text("")
+            # A narrow window (or 200% zoom): the rows wrap, and no button's text is cut off.
+            page.set_viewport_size({"width": 600, "height": 1000})
+            expect(page.locator(".handover-panel .handover-skip")).to_be_visible()
+            cut = page.locator(".handover-panel button").evaluate_all(
+                "buttons => buttons.filter(b => b.offsetParent !== null && b.scrollWidth > b.clientWidth)"
+                ".map(b => b.textContent)")
+            assert cut == [], f"buttons whose text is cut off at 600 px: {cut}"
         except BaseException:
             page.screenshot(path=str(screenshot), full_page=True)
             print(f"screenshot of the failure: {screenshot}")

@@ -368,3 +368,85 @@ def test_a_second_writer_on_the_log_is_named_in_the_panel(tmp_path):
     assert log.path.read_bytes() == before
     assert "not recorded" in panel.error.value and "changed on disk" in panel.error.value
     assert panel.view.episode_id == 0
+
+
+# -- for a student who uses the keyboard, a screen reader or a large zoom -----------------------------------
+
+
+def test_each_button_says_what_its_answer_means(chain):
+    chain, panel = chain
+    assert button(panel, "7").tooltip == "rate this handover 7 of 10 (1 worst, 10 best)"
+    assert "no answer" in button(panel, "skip").tooltip
+    button(panel, "7").click()
+    # From the second episode on, a comparison names the episode it is compared with.
+    assert button(panel, "better").tooltip == "this handover was better than the previous one, episode 0"
+    assert button(panel, "worse").tooltip == "this handover was worse than the previous one, episode 0"
+    assert button(panel, "about the same").tooltip == ("this handover was about the same as the previous one, "
+                                                        "episode 0")
+
+
+def test_focus_goes_on_from_the_answer_just_given(chain, monkeypatch):
+    # The buttons are new for each episode: without this the browser's focus would be lost to the page.
+    import ipywidgets
+
+    focused = []
+    monkeypatch.setattr(ipywidgets.Button, "focus", lambda self: focused.append(self))
+    chain, panel = chain
+    button(panel, "7").click()
+    assert focused == [button(panel, "7")] and panel.view.episode_id == 1
+    button(panel, "better").click()
+    assert focused[-1] is button(panel, "better") and panel.view.episode_id == 2
+    # An answer typed in a cell leaves the focus where the student types.
+    panel.submit(rating=3)
+    assert len(focused) == 2 and panel.view.episode_id == 3
+    button(panel, "skip").click()  # the last episode: the panel is finished, nothing to focus
+    assert panel.finished and len(focused) == 2
+
+
+def test_the_status_and_error_lines_are_announced(chain):
+    chain, panel = chain
+    button(panel, "7").click()
+    assert panel.status.value.startswith("<div role='status' aria-live='polite'>recorded: rated episode 0: 7/10")
+    with pytest.raises(ValueError):
+        panel.submit(rating=11)
+    assert panel.error.value.startswith("<div role='alert'") and "not recorded" in panel.error.value
+
+
+def test_the_metrics_table_is_a_data_table(chain):
+    from html.parser import HTMLParser
+
+    class Cells(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.tags, self.captions, self._in_caption = [], [], False
+
+        def handle_starttag(self, tag, attrs):
+            self.tags.append((tag, dict(attrs).get("scope")))
+            self._in_caption = tag == "caption"
+
+        def handle_data(self, data):
+            if self._in_caption:
+                self.captions.append(data)
+                self._in_caption = False
+
+    chain, panel = chain
+    cells = Cells()
+    cells.feed(panel.metrics.value)
+    assert cells.captions == ["the episode's metrics", "the controller parameters ω"]
+    assert cells.tags.count(("th", "col")) == 6  # metric, value, unit in both tables
+    rows = cells.tags.count(("tr", None)) - 2  # less the two header rows
+    assert cells.tags.count(("th", "row")) == rows == 2 + 6 + params.DIM  # speed, outcome, 6 metrics; 7 parameters
+
+
+def test_the_rows_wrap_instead_of_cutting_the_buttons_text(chain):
+    _, panel = chain
+    rows = [panel._rating_row, panel.preference_row, panel._skip_row, panel.widget.children[1]]
+    assert all(row.layout.flex_flow == "row wrap" for row in rows)
+    assert all(b.layout.flex == "0 0 auto" and b.layout.width == "auto" for b in panel.buttons)
+
+
+def test_the_replay_has_a_caption_in_place_of_alternative_text(chain):
+    chain, panel = chain
+    assert "replay of episode 0, hand speed 0.10 m/s" in panel.replay_caption.value
+    panel.show(EpisodeView(1, panel.view.metrics, 0.3, frames=[]))  # no replay: no caption either
+    assert panel.replay_caption.value == ""

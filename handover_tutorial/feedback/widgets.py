@@ -10,6 +10,12 @@ Nothing here runs a simulator: the panel displays an :class:`EpisodeView` it is 
 to a callback, which returns the next view. :func:`rate` is the same answer without a browser: tests and
 graders call it directly, and the panel's buttons call it too, so the two can never disagree.
 
+For a student without a mouse or with a screen reader: every answer can be given from the keyboard, and after a
+click the focus is on the same answer of the next episode (the buttons are new for each episode); each button's
+tooltip says what its answer means; the status line is a polite live region and the error line an alert; the
+metrics table has a caption and headers; the replay has a caption in place of alternative text (an ipywidgets
+Image has none); and the rows wrap in a narrow window or at a large zoom instead of cutting their buttons' text.
+
 Every button carries a stable identity for browser tests: its ``description`` ("1".."10", "better", "worse",
 "about the same", "skip") and a CSS class (``handover-rate-7``, ``handover-better``, ``handover-worse``,
 ``handover-same``, ``handover-skip``). The panel itself has the class ``handover-panel``, its episode label
@@ -136,20 +142,27 @@ def metrics_table_html(
         v = values.get(key)
         text = "–" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(float(v))
         rows.append((label, text, unit))
+    table = _data_table("the episode's metrics", ("metric", "value", "unit"), rows, "handover-metrics")
+    if omega:
+        prows = [(p.name, f"{float(omega[p.name]):.3g}", p.unit) for p in params.PARAMETERS if p.name in omega]
+        table += ("<details><summary>controller parameters ω</summary>"
+                  f"{_data_table('the controller parameters ω', ('parameter', 'value', 'unit'), prows)}</details>")
+    return table
+
+
+def _data_table(caption: str, header: tuple[str, str, str], rows, css_class: str = "") -> str:
+    """A table that assistive technology reads as one: a caption, column headers, and each row's first cell as
+    its header. The values are right-aligned; the caption is shown small, above the table."""
+    head = "".join(f"<th scope='col' style='text-align:{align}'>{name}</th>"
+                   for name, align in zip(header, ("left", "right", "left"), strict=True))
     body = "".join(
-        f"<tr><td>{label}</td><td style='text-align:right'>{value}</td><td>{unit}</td></tr>"
+        f"<tr><th scope='row' style='text-align:left;font-weight:normal'>{label}</th>"
+        f"<td style='text-align:right'>{value}</td><td>{unit}</td></tr>"
         for label, value, unit in rows
     )
-    table = f"<table class='handover-metrics'>{body}</table>"
-    if omega:
-        prow = "".join(
-            f"<tr><td>{p.name}</td><td style='text-align:right'>{float(omega[p.name]):.3g}</td>"
-            f"<td>{p.unit}</td></tr>"
-            for p in params.PARAMETERS
-            if p.name in omega
-        )
-        table += f"<details><summary>controller parameters ω</summary><table>{prow}</table></details>"
-    return table
+    class_attribute = f" class='{css_class}'" if css_class else ""
+    return (f"<table{class_attribute}><caption style='text-align:left;font-size:smaller'>{caption}</caption>"
+            f"<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
 
 
 @dataclass
@@ -229,6 +242,9 @@ class RatingPanel:
         self.label.add_class("handover-episode-label")
         self.replay = widgets.Image(format="gif", layout=widgets.Layout(max_width="480px"))
         self.replay.add_class("handover-replay")
+        # An image widget has no alternative text: the caption under it says what it shows.
+        self.replay_caption = widgets.HTML(value="")
+        self.replay_caption.add_class("handover-replay-caption")
         self.no_replay = widgets.HTML(value="<i>no replay (rendering is switched off)</i>")
         self.metrics = widgets.HTML(value="")
         self.compare_label = widgets.HTML(value="")
@@ -237,15 +253,16 @@ class RatingPanel:
         self.error = widgets.HTML(value="")
         self.error.add_class("handover-error")
 
-        self._rating_row = widgets.HBox()
-        self.preference_row = widgets.HBox()
-        self._skip_row = widgets.HBox()
+        self._rating_row = widgets.HBox(layout=_wrapping())
+        self.preference_row = widgets.HBox(layout=_wrapping())
+        self._skip_row = widgets.HBox(layout=_wrapping())
         self._new_buttons()
         self.answer_box = widgets.VBox([self._rating_row, self.preference_row, self._skip_row])
         self.widget = widgets.VBox(
             [
                 self.label,
-                widgets.HBox([widgets.VBox([self.replay, self.no_replay]), self.metrics]),
+                widgets.HBox([widgets.VBox([self.replay, self.replay_caption, self.no_replay]), self.metrics],
+                             layout=_wrapping()),
                 self.answer_box,
                 self.status,
                 self.error,
@@ -277,8 +294,17 @@ class RatingPanel:
             button.close()
 
     def _button(self, description: str, css_class: str, **answer) -> widgets.Button:
+        # The tooltip is what a screen reader says about the button beside its text ("7"): what the answer means.
+        if "rating" in answer:
+            tooltip = f"rate this handover {answer['rating']} of {RATING_MAX} ({RATING_MIN} worst, {RATING_MAX} best)"
+        elif "preference" in answer:
+            tooltip = f"this handover was {description} than the previous one"
+            if answer["preference"] == "same":
+                tooltip = "this handover was about the same as the previous one"
+        else:
+            tooltip = "skip: no answer about this handover (it still counts as seen)"
         button = widgets.Button(
-            description=description, layout=widgets.Layout(width="auto"), tooltip=description
+            description=description, layout=widgets.Layout(width="auto", flex="0 0 auto"), tooltip=tooltip
         )
         button.add_class(css_class)
         button.on_click(lambda clicked: self._click(clicked, **answer))
@@ -299,6 +325,9 @@ class RatingPanel:
         self.finished = False
         self.closed_reason = None
         title = f"<b>episode {view.episode_id}</b>"
+        self.replay_caption.value = (f"<small>replay of episode {view.episode_id}"
+                                     + (f", hand speed {float(view.context):.2f} m/s" if view.context is not None
+                                        else "") + "</small>") if gif else ""
         if view.progress:
             title += f" &nbsp;·&nbsp; {html.escape(view.progress)}"
         self.label.value = title
@@ -313,8 +342,11 @@ class RatingPanel:
         self.preference_row.layout.display = None if has_previous else "none"
         for button in self.rating_buttons:
             button.disabled = False
-        for button in self.preference_buttons.values():
+        for key, button in self.preference_buttons.items():
             button.disabled = not has_previous
+            if has_previous:
+                relation = "about the same as" if key == "same" else f"{PREFERENCES[key]} than"
+                button.tooltip = f"this handover was {relation} the previous one, episode {view.previous_id}"
         self.skip_button.disabled = False
 
     def finish(self, message: str = "all done: thank you for your answers", *,
@@ -359,17 +391,17 @@ class RatingPanel:
             raise
         self.error.value = ""
         said = describe(records)
-        self.status.value = f"recorded: {html.escape(said)}"
+        self.status.value = _status_html(f"recorded: {html.escape(said)}")
         if self.on_answer is None:
             return records
         for button in self.buttons:  # a second click while the next episode is prepared would rate it blind
             button.disabled = True
-        self.status.value = f"recorded: {html.escape(said)} &nbsp;–&nbsp; preparing the next episode …"
+        self.status.value = _status_html(f"recorded: {html.escape(said)} &nbsp;–&nbsp; preparing the next episode …")
         self.note = ""
         try:
             following = self.on_answer(records)
         except BaseException as exc:  # a Ctrl-C (KeyboardInterrupt) too: the panel must not be left half-way
-            self.status.value = f"recorded: {html.escape(said)}"
+            self.status.value = _status_html(f"recorded: {html.escape(said)}")
             what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
             self.error.value = _error_html(
                 f"your answer is saved, but the next episode could not be prepared ({what}). "
@@ -379,8 +411,8 @@ class RatingPanel:
             self.view = None
             self.closed_reason = "your last answer is saved; run the cell again to resume from the log"
             raise
-        self.status.value = f"recorded: {html.escape(said)}" + (f" &nbsp;–&nbsp; {html.escape(self.note)}"
-                                                                  if self.note else "")
+        self.status.value = _status_html(f"recorded: {html.escape(said)}"
+                                         + (f" &nbsp;–&nbsp; {html.escape(self.note)}" if self.note else ""))
         if following is None:
             self.finish()
         else:
@@ -391,11 +423,30 @@ class RatingPanel:
         if button not in self.buttons:  # a button of an episode no longer on show (a double click's second)
             return
         # A button has nobody to raise to: the error is already on show in the panel.
+        position = self.buttons.index(button)
         try:
             self.submit(**answer)
         except Exception:  # noqa: BLE001 - shown in the panel by submit()
             pass
+        # The buttons are new for each episode, so the browser's focus went with the old one. A keyboard or
+        # screen-reader user goes on from the same answer of the next episode (only after a click: an answer
+        # typed in a cell keeps the focus in the cell).
+        if self.view is not None:
+            following = self.buttons[position]
+            (following if not following.disabled else self.rating_buttons[0]).focus()
 
 
 def _error_html(message: str) -> str:
-    return f"<span style='color:#b00020'>{html.escape(message)}</span>"
+    # role=alert: a screen reader reads the error out as soon as it appears.
+    return f"<div role='alert' style='color:#b00020'>{html.escape(message)}</div>"
+
+
+def _status_html(text: str) -> str:
+    """The status line (already escaped HTML) as a polite live region: read out when the reader is idle."""
+    return f"<div role='status' aria-live='polite'>{text}</div>"
+
+
+def _wrapping() -> widgets.Layout:
+    """A row that wraps onto a second line when the panel is narrow (a small window, 200% zoom), where a plain
+    HBox squeezes its buttons until their text is cut off."""
+    return widgets.Layout(flex_flow="row wrap", align_items="center")
