@@ -27,6 +27,8 @@ NOTEBOOKS = ROOT / "notebooks"
 BIN = Path(sys.executable).parent
 WORKERS = 2
 TIMEOUT = 900
+#: What a kernel says when a port chosen for it was taken before it could bind it.
+PORT_RACE = "Address already in use"
 
 
 def _load(path: Path) -> dict:
@@ -102,6 +104,14 @@ def graded(tmp_path_factory):
     def attempt(path):
         try:
             return _grade(path, base)
+        except AssertionError as error:
+            if PORT_RACE not in str(error):
+                return error
+        # jupyter_client picks a kernel's ports free and the kernel binds them a moment later: another process
+        # can take one in between (the kernel dies with "Address already in use"). That is not the chapter's
+        # doing, so the chapter is graded once more, in a fresh course directory.
+        try:
+            return _grade(path, tmp_path_factory.mktemp("course-again"))
         except AssertionError as error:
             return error
 
