@@ -25,6 +25,12 @@ def other_order(policy, observed_contexts, n, rng):
     return contexts, policy.clip(policy.mean(contexts) + noise)
 
 
+def _unclipped(policy, contexts, rng, factor=None):
+    """a + A s plus Gaussian noise L z, with L the Cholesky factor of Σ unless another factor is given."""
+    factor = np.linalg.cholesky(policy.Sigma) if factor is None else factor
+    return policy.mean(contexts) + rng.standard_normal((len(contexts), policy.dim_omega)) @ factor.T
+
+
 def confidence_band(curves, level=0.95):
     curves = np.asarray(curves, dtype=float)
     m = curves.shape[0]
@@ -59,8 +65,7 @@ def _fails(student, *fragments):
 def test_new_hand_speeds_instead_of_the_observed_ones_are_named():
     def uniform(policy, observed, n, rng):
         contexts = rng.uniform(0.1, 1.0, size=(n, 1))
-        return contexts, policy.clip(policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega))
-                                     @ np.linalg.cholesky(policy.Sigma).T)
+        return contexts, policy.clip(_unclipped(policy, contexts, rng))
     _fails(uniform, "not one of the 7 observed contexts", "resampled")
 
 
@@ -68,8 +73,7 @@ def test_contexts_drawn_without_regard_to_how_often_they_were_seen_are_named():
     def distinct(policy, observed, n, rng):
         values = np.unique(observed, axis=0)
         contexts = values[rng.integers(len(values), size=n)]
-        return contexts, policy.clip(policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega))
-                                     @ np.linalg.cholesky(policy.Sigma).T)
+        return contexts, policy.clip(_unclipped(policy, contexts, rng))
     _fails(distinct, "observed 2 time(s)", "twice as often")
 
 
@@ -86,29 +90,26 @@ def test_noise_of_the_wrong_covariance_is_named(wrong_factor):
     def wrong(policy, observed, n, rng):
         contexts = observed[rng.integers(len(observed), size=n)]
         factor = policy.Sigma if wrong_factor == "sigma" else np.diag(np.sqrt(np.diag(policy.Sigma)))
-        return contexts, policy.clip(policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega)) @ factor.T)
+        return contexts, policy.clip(_unclipped(policy, contexts, rng, factor))
     _fails(wrong, "the covariance of ω − (a + A s)", "Cholesky")
 
 
 def test_samples_that_are_not_clipped_are_named():
     def unclipped(policy, observed, n, rng):
         contexts = observed[rng.integers(len(observed), size=n)]
-        return contexts, policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega)) @ np.linalg.cholesky(
-            policy.Sigma).T
+        return contexts, _unclipped(policy, contexts, rng)
     _fails(unclipped, "outside the bounds", "policy.clip")
 
 
 def test_redrawing_instead_of_clipping_is_named():
     def redraw(policy, observed, n, rng):
         contexts = observed[rng.integers(len(observed), size=n)]
-        omegas = policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega)) @ np.linalg.cholesky(
-            policy.Sigma).T
+        omegas = _unclipped(policy, contexts, rng)
         for _ in range(200):
             bad = np.any((omegas < policy.lower) | (omegas > policy.upper), axis=1)
             if not bad.any():
                 break
-            omegas[bad] = policy.mean(contexts[bad]) + rng.standard_normal((int(bad.sum()), policy.dim_omega)) @ (
-                np.linalg.cholesky(policy.Sigma).T)
+            omegas[bad] = _unclipped(policy, contexts[bad], rng)
         return contexts, policy.clip(omegas)
     _fails(redraw, "lie on a bound", "not drawn again")
 
@@ -116,8 +117,7 @@ def test_redrawing_instead_of_clipping_is_named():
 def test_clipping_to_the_box_alone_misses_the_gap_between_the_distances():
     def box_only(policy, observed, n, rng):
         contexts = observed[rng.integers(len(observed), size=n)]
-        omegas = policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega)) @ np.linalg.cholesky(
-            policy.Sigma).T
+        omegas = _unclipped(policy, contexts, rng)
         return contexts, np.clip(omegas, policy.lower, policy.upper)
     _fails(box_only, "d_max − d_min below 50 mm")
 
@@ -125,16 +125,14 @@ def test_clipping_to_the_box_alone_misses_the_gap_between_the_distances():
 def test_numbers_from_another_generator_than_the_one_passed_in_are_named():
     def own_generator(policy, observed, n, rng):
         contexts = observed[np.random.default_rng().integers(len(observed), size=n)]
-        return contexts, policy.clip(policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega))
-                                     @ np.linalg.cholesky(policy.Sigma).T)
+        return contexts, policy.clip(_unclipped(policy, contexts, rng))
     _fails(own_generator, "same seed gave different samples", "np.random")
 
 
 def test_contexts_taken_in_order_are_named():
     def in_order(policy, observed, n, rng):
         contexts = np.resize(observed, (n, observed.shape[1]))
-        return contexts, policy.clip(policy.mean(contexts) + rng.standard_normal((n, policy.dim_omega))
-                                     @ np.linalg.cholesky(policy.Sigma).T)
+        return contexts, policy.clip(_unclipped(policy, contexts, rng))
     _fails(in_order, "different seeds gave the same contexts")
 
 

@@ -45,6 +45,12 @@ def _policy(a, A, Sigma, lower, upper) -> _DrawItYourself:
     return _DrawItYourself(a, A, Sigma, lower, upper)
 
 
+def _beyond_margin(z: np.ndarray) -> tuple[int, ...] | None:
+    """The index of the largest |z| (standard errors) when it is beyond :data:`MARGIN`, else None."""
+    k = tuple(int(i) for i in np.unravel_index(int(np.argmax(np.abs(z))), z.shape))
+    return k if abs(z[k]) > MARGIN else None
+
+
 def _draw(student: Callable, policy, observed, n: int, rng: np.random.Generator, label: str):
     result = call_student(student, policy, observed, n, rng, what="artificial_samples")
     contexts, omegas = unpack(result, 2, "artificial_samples (contexts, omegas)")
@@ -80,8 +86,8 @@ def _check_contexts(contexts: np.ndarray, observed: np.ndarray, label: str) -> N
     counts = np.bincount(position, minlength=len(values))
     p = multiplicity / len(observed)
     z = (counts - n * p) / np.sqrt(n * p * (1 - p))
-    k = int(np.argmax(np.abs(z)))
-    if abs(z[k]) > MARGIN:
+    if (worst := _beyond_margin(z)) is not None:
+        (k,) = worst
         raise AssertionError(
             f"{label}: s = {values[k]:.6g}, observed {multiplicity[k]} time(s) among {len(observed)}, was drawn "
             f"{counts[k]} times in {n}, where about {n * p[k]:.0f} are expected ({z[k]:+.1f} standard errors). "
@@ -99,16 +105,16 @@ def _check_distribution(contexts, omegas, policy, label: str) -> None:
     centred = contexts[:, 0] - contexts[:, 0].mean()
     slope = centred @ residuals / (centred @ centred)
     slope_se = std / np.sqrt(centred @ centred)
-    k = int(np.argmax(np.abs(slope / slope_se)))
-    if abs(slope[k] / slope_se[k]) > MARGIN:
+    if (worst := _beyond_margin(slope / slope_se)) is not None:
+        (k,) = worst
         raise AssertionError(
             f"{label}: ω_{k + 1} − (a + A s)_{k + 1} still changes with s, by {slope[k]:.4g} per unit of s "
             f"({slope[k] / slope_se[k]:+.1f} standard errors): the mean depends on the context through the gain "
             f"A (A = {np.array2string(policy.A[:, 0], precision=3)})"
         )
     offset = residuals.mean(axis=0) / (std / np.sqrt(n))
-    k = int(np.argmax(np.abs(offset)))
-    if abs(offset[k]) > MARGIN:
+    if (worst := _beyond_margin(offset)) is not None:
+        (k,) = worst
         raise AssertionError(
             f"{label}: the mean of ω_{k + 1} − (a + A s)_{k + 1} over {n} samples is "
             f"{residuals[:, k].mean():.4g}, {offset[k]:+.1f} standard errors from 0: the samples are centred on "
@@ -118,8 +124,8 @@ def _check_distribution(contexts, omegas, policy, label: str) -> None:
     sigma = policy.Sigma
     se = np.sqrt((np.outer(np.diag(sigma), np.diag(sigma)) + sigma**2) / n)
     z = (covariance - sigma) / se
-    i, j = np.unravel_index(int(np.argmax(np.abs(z))), z.shape)
-    if abs(z[i, j]) > MARGIN:
+    if (worst := _beyond_margin(z)) is not None:
+        i, j = worst
         raise AssertionError(
             f"{label}: the covariance of ω − (a + A s) is {covariance[i, j]:.4g} at ({i + 1}, {j + 1}), where Σ "
             f"has {sigma[i, j]:.4g} ({z[i, j]:+.1f} standard errors). Draw z ~ N(0, I) and add L z with L the "
@@ -175,8 +181,8 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
     beyond = np.array([stats.norm.sf(1.0, 0.9, 0.1), 2 * stats.norm.sf(1.0, 0.5, 0.3)])
     at_bound = np.array([np.mean(omegas[:, 0] == 1.0), np.mean((omegas[:, 1] == 0.0) | (omegas[:, 1] == 1.0))])
     z = (at_bound - beyond) / np.sqrt(beyond * (1 - beyond) / n)
-    k = int(np.argmax(np.abs(z)))
-    if abs(z[k]) > MARGIN:
+    if (worst := _beyond_margin(z)) is not None:
+        (k,) = worst
         raise AssertionError(
             f"bounds [0, 1]: {at_bound[k]:.1%} of the draws of ω_{k + 1} lie on a bound, where {beyond[k]:.1%} "
             "of the Gaussian lies beyond it: a draw outside the bounds is clipped to the bound (the robot runs "
