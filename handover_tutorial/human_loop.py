@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import weakref
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from typing import Any
@@ -29,7 +30,7 @@ import numpy as np
 from handover_tutorial import TEST_MODE, params
 from handover_tutorial.experiment import gp_inputs
 from handover_tutorial.feedback.log import FeedbackLog, LoggedEpisode
-from handover_tutorial.feedback.records import Record
+from handover_tutorial.feedback.records import Preference, Rating, Record, Same, Skip
 from handover_tutorial.learn.loop import LearningLoop, LoopSettings, UpdateRecord
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 from handover_tutorial.plots import live_curve_png, plot_live_curve  # noqa: F401  (the live curve of chapter 9)
@@ -71,6 +72,10 @@ def episode_seed(seed: int, episode_id: int) -> int:
 def total_episodes(settings: LoopSettings) -> int:
     """L before the first update plus L before each later one (:attr:`LoopSettings.total_episodes`)."""
     return settings.total_episodes
+
+
+#: How the status line counts each kind of answer.
+_ANSWER_KINDS = {Rating: "rating", Preference: "comparison", Same: "comparison", Skip: "skip"}
 
 
 def answered_episode(record: Record) -> int:
@@ -247,13 +252,24 @@ class HumanLoopSession:
         if self._panel is not None:
             update = f"update {record.update} of {self.loop.settings.n_updates}"
             if record.kept_policy:
-                self._panel.note = (f"{update}: the GP, fitted to all your answers so far, tells the handovers "
-                                    "apart by less than a hundredth of a point, so the policy stays as it was")
+                note = (f"{update}: the GP, fitted to all your answers so far, tells the handovers apart by less "
+                        "than a hundredth of a point, so the policy stays as it was")
             elif self.loop.done:
-                self._panel.note = f"{update} made, the last one"
+                note = f"{update} made, the last one"
             else:
-                self._panel.note = f"{update} made: the next handovers come from the updated policy"
+                note = f"{update} made: the next handovers come from the updated policy"
+            self._panel.note = f"{note} ({self._batch_answers(record)})"
         return record
+
+    def _batch_answers(self, record: UpdateRecord) -> str:
+        """What the batch before ``record`` was answered with, e.g. "this batch: 2 ratings, 3 comparisons, 1
+        skip": a batch of skips or of "about the same" tells the GP little, and the student sees which it was."""
+        first = record.n_episodes - self.loop.settings.batch_size(record.update - 1)
+        counts = Counter(_ANSWER_KINDS[type(r)] for r in self.log.feedback if answered_episode(r) >= first)
+        parts = [f"{counts[kind]} {kind if counts[kind] == 1 else plural}"
+                 for kind, plural in (("rating", "ratings"), ("comparison", "comparisons"), ("skip", "skips"))
+                 if counts[kind]]
+        return "this batch: " + ", ".join(parts)
 
     # -- the next episode ------------------------------------------------------------------------------------
     def _next_view(self):

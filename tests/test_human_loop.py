@@ -388,6 +388,8 @@ def test_answers_that_tell_no_handover_apart_keep_the_policy_and_say_so(tmp_path
     assert same_policy(session.policy, start)  # C-REPS would have spent ε on thousandths of a point
     assert "tells the handovers apart by less than a hundredth of a point, so the policy stays" in panel.status.value
     assert "update 2 of 3" in panel.status.value
+    n, kind = SETTINGS.batch, "skip" if "skip" in answer else "rating"  # the second batch's answers alone
+    assert f"(this batch: {n} {kind}{'s' if n > 1 else ''})" in panel.status.value
     session.answer(**answer)  # an answer within a batch says only what was recorded
     assert "update" not in panel.status.value
 
@@ -401,6 +403,9 @@ def test_one_rating_among_skips_moves_the_policy_and_the_panel_says_it_was_updat
     (update,) = session.history
     assert not update.kept_policy and update.kl == pytest.approx(SETTINGS.epsilon, rel=0.01)
     assert "update 1 of 3 made: the next handovers come from the updated policy" in panel.status.value
+    # The status line says what the batch was answered with: the student sees how little one rating is.
+    skips = SETTINGS.first_batch - 1
+    assert f"(this batch: 1 rating, {skips} skip{'s' if skips > 1 else ''})" in panel.status.value
     # Quick handovers rated high, slow ones low: the GP sees the stiffness along x matter.
     for _ in range(SETTINGS.batch * 2):
         session.answer(rating=int(np.clip(round(11 - 6 * session.current_episode.metrics.handover_time), 1, 10)))
@@ -430,3 +435,13 @@ def test_the_live_curve_marks_an_update_that_kept_the_policy(tmp_path):
     plt.close(fig)
     assert "no information in the answers: policy kept" in labels
     assert ax.get_xlabel() == "episodes before the update (answered or skipped), E"
+
+
+def test_the_status_line_counts_comparisons_of_every_kind(tmp_path):
+    session = make(tmp_path)
+    panel = session.panel  # the answers go through the panel
+    session.answer(rating=6)
+    session.answer(preference="better")
+    session.answer(preference="same")  # SETTINGS.first_batch = 3: the first update follows
+    assert "update 1 of 3" in panel.status.value
+    assert panel.status.value.endswith("(this batch: 1 rating, 2 comparisons)</div>")
