@@ -170,7 +170,11 @@ def test_graded_cells_are_well_formed(path):
 
 
 # The package function whose code answers an exercise, where it is not the exercise's own name.
-ANSWERED_BY = {"newton_step": "laplace_map"}
+ANSWERED_BY = {
+    "newton_step": ("laplace_map",),
+    "sensor_readings": ("resample", "_bins", "compute_metrics"),
+    "peak_force_rate": ("rise_rates", "compute_metrics"),
+}
 
 
 @pytest.mark.parametrize("path", ALL, ids=[p.stem for p in ALL])
@@ -189,7 +193,7 @@ def test_no_chapter_shows_the_packages_answer_before_the_exercise_is_checked(pat
         defined = [line[len("def "):].split("(")[0] for line in _source(cell).splitlines() if line.startswith("def ")]
         checked_at = next((j for j in range(k + 1, len(cells)) if _nbgrader(cells[j]).get("grade")), len(cells))
         for name in defined:
-            for answer in {name, ANSWERED_BY.get(name, name)}:
+            for answer in {name, *ANSWERED_BY.get(name, ())}:
                 early = [j for j, shown_name in shown if shown_name == answer and j < checked_at]
                 assert not early, (f"{path.name}: cell {early[0]} shows {answer} before {name} is checked "
                                    f"(cell {checked_at})")

@@ -1,0 +1,101 @@
+"""The checks of chapter 4's exercises pass right answers and name the mistake in wrong ones."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from handover_tutorial.exercises import ch04
+
+
+def sensor_readings(time, values, sample_rate=50.0):
+    # Chapter 4's solution.
+    time = np.asarray(time, dtype=float)
+    values = np.asarray(values, dtype=float)
+    index = np.floor((time - time[0]) * sample_rate).astype(int)
+    _, inverse, counts = np.unique(index, return_inverse=True, return_counts=True)
+    bin_times = np.bincount(inverse, weights=time) / counts
+    columns = values.reshape(len(time), -1)
+    bin_values = np.column_stack([np.bincount(inverse, weights=column) / counts for column in columns.T])
+    return bin_times, bin_values.reshape((len(counts),) + values.shape[1:])
+
+
+def with_a_loop(time, values, sample_rate=50.0):
+    # Right too: a plain loop over the bins.
+    index = np.floor((np.asarray(time) - time[0]) * sample_rate)
+    bins = [index == k for k in np.unique(index)]
+    return (np.array([np.mean(time[b]) for b in bins]),
+            np.array([np.mean(np.asarray(values)[b], axis=0) for b in bins]))
+
+
+def peak_force_rate(bin_times, bin_forces):
+    if len(bin_times) < 2:
+        return math.nan
+    rates = np.diff(np.linalg.norm(bin_forces, axis=1)) / np.diff(bin_times)
+    return max(0.0, float(rates.max()))
+
+
+def test_right_answers_pass():
+    for seed in (None, 4, 11):
+        ch04.check_sensor_readings(sensor_readings, seed=seed)
+        ch04.check_sensor_readings(with_a_loop, seed=seed)
+        ch04.check_peak_force_rate(peak_force_rate, seed=seed)
+
+
+@pytest.mark.parametrize("stamp", ["start", "middle"])
+def test_readings_stamped_at_their_bins_start_or_middle_are_named(stamp):
+    def stamped(time, values, sample_rate=50.0):
+        bin_times, bin_values = sensor_readings(time, values, sample_rate)
+        start = time[0] + np.floor((bin_times - time[0]) * sample_rate) / sample_rate
+        return start + (0.5 / sample_rate if stamp == "middle" else 0.0), bin_values
+    with pytest.raises(AssertionError, match="stamped at the bins' starts or middles.*mean time"):
+        ch04.check_sensor_readings(stamped)
+
+
+def test_bins_counted_from_zero_instead_of_the_record_s_start_are_caught():
+    def from_zero(time, values, sample_rate=50.0):
+        return sensor_readings(np.r_[0.0, time], np.concatenate([np.asarray(values)[:1], values]), sample_rate)
+    with pytest.raises(AssertionError, match="case 1"):
+        ch04.check_sensor_readings(from_zero)
+
+
+def test_a_reading_of_every_bin_with_or_without_samples_is_caught():
+    def every_bin(time, values, sample_rate=50.0):
+        bin_times, bin_values = sensor_readings(time, values, sample_rate)
+        index = np.floor((bin_times - time[0]) * sample_rate).astype(int)
+        full = np.arange(index[-1] + 1)
+        return (np.interp(full, index, bin_times),
+                np.array([np.interp(full, index, column) for column in np.asarray(bin_values).reshape(
+                    len(index), -1).T]).T.reshape((len(full),) + np.shape(bin_values)[1:]))
+    with pytest.raises(AssertionError, match="case 4 .*with a gap.*expected shape"):
+        ch04.check_sensor_readings(every_bin)
+
+
+@pytest.mark.parametrize(("mistake", "fragment"), [
+    ("component", "the largest rise of one force component"),
+    ("per_reading", "per reading, in N"),
+    ("signed", "when |F| only falls, it is 0"),
+    ("zero", "return NaN"),
+])
+def test_the_usual_mistakes_of_the_peak_force_rate_are_named(mistake, fragment):
+    def wrong(bin_times, bin_forces):
+        if len(bin_times) < 2:
+            return 0.0 if mistake == "zero" else math.nan
+        if mistake == "component":
+            return float(np.max(np.diff(bin_forces, axis=0) / np.diff(bin_times)[:, None]))
+        rises = np.diff(np.linalg.norm(bin_forces, axis=1))
+        if mistake == "per_reading":
+            return max(0.0, float(rises.max()))
+        if mistake == "signed":
+            return float(np.max(rises / np.diff(bin_times)))
+        return peak_force_rate(bin_times, bin_forces)
+    with pytest.raises(AssertionError) as caught:
+        ch04.check_peak_force_rate(wrong)
+    assert fragment in str(caught.value)
+
+
+def test_a_rate_that_is_not_one_number_is_named():
+    with pytest.raises(AssertionError, match="should return one number"):
+        ch04.check_peak_force_rate(lambda bin_times, bin_forces: [1.0, 2.0])
