@@ -96,6 +96,8 @@ def test_rating_and_comparison_clicks_reach_the_log(lab, tmp_path):
             expect(better).to_be_focused()
             page.keyboard.press("Space")
             expect(label).to_contain_text("episode 2", timeout=60_000)
+            # An answer from the keyboard keeps the place too: the new episode's "better" has the focus.
+            expect(page.locator(".handover-panel .handover-better")).to_be_focused(timeout=10_000)
             expect(page.locator(".handover-status")).to_contain_text("episode 1 better than episode 0")
             answers = wait_for(
                 lambda: answers_in(log) if len(answers_in(log)) >= 2 else None, 10, "two answers"
