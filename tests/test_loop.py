@@ -12,7 +12,15 @@ from threadpoolctl import threadpool_limits
 
 from handover_tutorial.feedback.records import Preference, Rating
 from handover_tutorial.learn.gp import LatentRewardGP
-from handover_tutorial.learn.loop import LearningLoop, LoopSettings, Proposal, episode_seeds, run_trial, run_trials
+from handover_tutorial.learn.loop import (
+    LearningLoop,
+    LoopSettings,
+    Proposal,
+    artificial_samples,
+    episode_seeds,
+    run_trial,
+    run_trials,
+)
 from handover_tutorial.learn.policy import LinearGaussianPolicy
 
 # A hidden optimum that moves with the context, like the handover's parameters move with hand speed.
@@ -326,3 +334,21 @@ def test_a_loop_can_be_pickled_and_goes_on_as_the_original():
     for each in (loop, copy):
         each.update()
     np.testing.assert_array_equal(copy.propose().omega, loop.propose().omega)
+
+
+def test_artificial_samples_resample_the_observed_contexts_and_refuse_bad_input():
+    policy = LinearGaussianPolicy.initial()
+    observed = np.array([[0.2], [0.5], [0.9]])
+    contexts, omegas = artificial_samples(policy, observed, 500, np.random.default_rng(0))
+    assert contexts.shape == (500, 1) and omegas.shape == (500, 7)
+    assert set(contexts[:, 0]) == {0.2, 0.5, 0.9}
+    assert np.array_equal(omegas, policy.clip(omegas))  # inside the safe bounds, d_min 50 mm below d_max
+    again = artificial_samples(policy, observed, 500, np.random.default_rng(0))
+    assert np.array_equal(again[0], contexts) and np.array_equal(again[1], omegas)
+    for n in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match=f"n = {re.escape(repr(n))} must be an integer >= 1"):
+            artificial_samples(policy, observed, n, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="rng must be a numpy Generator"):
+        artificial_samples(policy, observed, 10, 7)
+    with pytest.raises(ValueError, match="contexts must have shape"):
+        artificial_samples(policy, np.empty((0, 1)), 10, np.random.default_rng(0))

@@ -496,8 +496,12 @@ def artificial_samples(policy: LinearGaussianPolicy, observed_contexts, n: int,
     its standard deviation to 0.9 of what it was). Fitting the unclipped draws instead is the other defensible
     choice.
     """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"n = {n!r} must be an integer >= 1: the number of artificial samples Q")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy Generator (np.random.default_rng(seed)); got {type(rng).__name__}")
     observed = policy.as_contexts(observed_contexts)
-    contexts = observed[rng.integers(len(observed), size=n)]
+    contexts = observed[rng.integers(len(observed), size=int(n))]
     return contexts, policy.sample(contexts, rng)
 
 
