@@ -34,10 +34,11 @@ COLORS = {
     "paper": "0.45",  # grey: the paper's figures
     "rate": "#CC79A7",  # reddish purple: the force rate
 }
-#: Fx, Fy, Fz of the wrist force: colour and line style each.
-FORCE_STYLES = (("#0072B2", "-"), ("#E69F00", "--"), ("#009E73", ":"))
-#: One marker per trial (they repeat after ten, with other colours).
+#: Fx, Fy, Fz of the wrist force: colour and line style each (|F| is the solid black line).
+FORCE_STYLES = (("#0072B2", "-."), ("#E69F00", "--"), ("#009E73", ":"))
+#: One marker per trial; after ten trials the markers repeat with another line style.
 TRIAL_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+TRIAL_LINES = ("-", "--", ":", "-.")
 
 
 def confidence_band(curves: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -257,7 +258,7 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
     columns = (len(names) + 1) // 2
     axes = fig.subplots(2, columns, sharex=True, sharey=True).ravel()
     # One marker and one colour per trial: up to ten trials the colour-blind-safe cycle, then 20 distinct colours,
-    # then a colour ramp; the markers repeat after ten.
+    # then a colour ramp; the markers repeat after ten, with another line style (up to 40 trials stay apart).
     n = len(trials)
     if n <= 10:
         colors = plt.style.library["tableau-colorblind10"]["axes.prop_cycle"].by_key()["color"][:n]
@@ -265,10 +266,11 @@ def gp_length_scales(summary: Mapping, fig=None, *, bounds: tuple[float, float] 
         palette = plt.get_cmap("tab20" if n <= 20 else "viridis")
         colors = [palette(i) for i in range(n)] if n <= 20 else [palette(i / (n - 1)) for i in range(n)]
     markers = [TRIAL_MARKERS[i % len(TRIAL_MARKERS)] for i in range(n)]
+    lines = [TRIAL_LINES[i // len(TRIAL_MARKERS) % len(TRIAL_LINES)] for i in range(n)]
     for k, name in enumerate(names):
         ax = axes[k]
-        for trial, ell, color, marker in zip(trials, scales, colors, markers, strict=True):
-            ax.plot(trial["episodes"], ell[:, k], "-", marker=marker, ms=3.5, lw=1, color=color,
+        for trial, ell, color, marker, line in zip(trials, scales, colors, markers, lines, strict=True):
+            ax.plot(trial["episodes"], ell[:, k], ls=line, marker=marker, ms=3.5, lw=1, color=color,
                     label=f"trial {trial['seed']}")
         for level in bounds:
             ax.axhline(level, color="grey", ls="--", lw=0.8)

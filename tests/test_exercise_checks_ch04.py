@@ -54,11 +54,22 @@ def test_readings_stamped_at_their_bins_start_or_middle_are_named(stamp):
         ch04.check_sensor_readings(stamped)
 
 
-def test_bins_counted_from_zero_instead_of_the_record_s_start_are_caught():
+def test_bins_counted_from_time_zero_instead_of_the_record_s_start_are_caught():
     def from_zero(time, values, sample_rate=50.0):
-        return sensor_readings(np.r_[0.0, time], np.concatenate([np.asarray(values)[:1], values]), sample_rate)
+        index = np.floor(np.asarray(time) * sample_rate)  # the record starts at 0.123 s, inside a bin
+        bins = [index == k for k in np.unique(index)]
+        return (np.array([np.mean(time[b]) for b in bins]),
+                np.array([np.mean(np.asarray(values)[b], axis=0) for b in bins]))
     with pytest.raises(AssertionError, match="case 1"):
         ch04.check_sensor_readings(from_zero)
+
+
+def test_a_rate_of_none_is_named_as_a_missing_return():
+    def forgets(bin_times, bin_forces):
+        if len(bin_times) >= 2:
+            return peak_force_rate(bin_times, bin_forces)
+    with pytest.raises(AssertionError, match="returned None .*forget `return`"):
+        ch04.check_peak_force_rate(forgets)
 
 
 def test_a_reading_of_every_bin_with_or_without_samples_is_caught():

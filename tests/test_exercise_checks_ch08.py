@@ -187,3 +187,10 @@ def test_a_lopsided_band_is_caught():
         return mean, mean - 0.5 * (high - mean), high
     with pytest.raises(AssertionError, match="the lower end"):
         ch08.check_confidence_band(lopsided)
+
+
+def test_noise_from_a_fixed_generator_of_its_own_is_named():
+    def fixed_noise(policy, observed, n, rng):
+        contexts = observed[rng.integers(len(observed), size=n)]
+        return contexts, policy.clip(_unclipped(policy, contexts, np.random.default_rng(0)))
+    _fails(fixed_noise, "same draws of ω around a + A s", "rng argument")

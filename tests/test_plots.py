@@ -142,13 +142,13 @@ def test_figures_and_the_table_say_what_is_wrong_with_a_summary_that_is_not_one(
 
 
 def _drawn_style(handle) -> tuple:
-    """What tells a legend entry apart without its colour: line style, marker and width."""
+    """What tells a legend entry apart without its colour: line style and marker (a width alone is too little)."""
     if isinstance(handle, matplotlib.container.ErrorbarContainer):
         handle = handle.lines[0]
     if isinstance(handle, matplotlib.lines.Line2D):
         # The dash pattern itself: get_linestyle() calls every custom pattern "--".
         dashes = getattr(handle, "_unscaled_dash_pattern", handle.get_linestyle())
-        return ("line", str(dashes), handle.get_marker(), round(handle.get_linewidth(), 1))
+        return ("line", str(dashes), handle.get_marker())
     return ("area", type(handle).__name__)  # a shaded range: one per figure
 
 
@@ -180,8 +180,10 @@ def test_every_series_of_the_experiment_s_figures_is_told_apart_without_colour()
     settings = LoopSettings(n_updates=2, first_batch=8, batch=4, n_artificial=60, gp_restarts=1,
                             optimize_hyperparameters=True)
     summary = run_experiment(5, 2, seed=0, settings=settings, runner=handover, evaluation_episodes=3)
+    many = {**summary, "trials": [{**t, "seed": k} for k in range(40) for t in summary["trials"][:1]]}
     figures = {"learning_curve": plots.learning_curve(summary).figure,
                "gp_length_scales": plots.gp_length_scales(summary),
+               "gp_length_scales of 40 trials": plots.gp_length_scales(many),
                "handover_forces": plots.handover_forces({"static": run_episode(None, 0.15, seed=0)})}
     initial = {"a": summary["initial_mean"], "A": [[0.0]] * P.DIM}
     figures["policy_parameters"] = plots.policy_parameters(initial, [t["policies"][-1] for t in summary["trials"]])

@@ -64,7 +64,7 @@ def check_sensor_readings(student: Callable | None = None, seed: int | None = No
             raise AssertionError(
                 f"{label}: the readings are stamped at the bins' starts or middles. Stamp each with the mean time "
                 "of its own samples: for a signal that is linear within a bin, the mean is its value at exactly "
-                "that time, so no half-bin delay enters the timings"
+                "that time, so the stamp is neither early nor late"
             )
         assert_close(bin_times, expected_times, rtol=0, atol=1e-9, what=f"{label}: the bin times (s)")
         assert_close(bin_values, expected_values, rtol=1e-9, atol=1e-9, what=f"{label}: the readings")
@@ -97,6 +97,9 @@ def check_peak_force_rate(student: Callable | None = None, seed: int | None = No
     for label, (times, forces) in cases.items():
         expected = _expected_peak_rate(times, forces)
         value = call_student(student, times, forces, what="peak_force_rate")
+        if value is None:
+            raise AssertionError(f"{label}: peak_force_rate returned None (did you forget `return`? With fewer than "
+                                 "two readings, return math.nan)")
         try:
             value = float(np.asarray(value, dtype=float).reshape(()))
         except (TypeError, ValueError) as error:

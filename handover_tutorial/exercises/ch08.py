@@ -169,6 +169,9 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
     if np.array_equal(first[0], other[0]):
         raise AssertionError("two generators with different seeds gave the same contexts: draw the contexts at "
                              "random from the observed ones, not in their order")
+    if np.allclose(first[1] - small.mean(first[0]), other[1] - small.mean(other[0])):
+        raise AssertionError("two generators with different seeds gave the same draws of ω around a + A s: draw "
+                             "the noise from the rng argument too, not from a generator of your own")
 
     # 3. Draws outside the bounds are clipped to them, as the robot would run them.
     bounded = _policy([0.9, 0.5], [[0.0], [0.0]], np.diag([0.1**2, 0.3**2]), [0.0, 0.0], [1.0, 1.0])

@@ -12,7 +12,8 @@ graders call it directly, and the panel's buttons call it too, so the two can ne
 
 For a student without a mouse or with a screen reader: every answer can be given from the keyboard, and after a
 click the focus is on the same answer of the next episode (the buttons are new for each episode); each button's
-tooltip says what its answer means; the status line is a polite live region and the error line an alert; the
+tooltip says what its answer means; the error line is an alert and the status line a polite live region (an
+HTML widget replaces its content element on each change, so a screen reader may not read every status out); the
 metrics table has a caption and headers; the replay has a caption in place of alternative text (an ipywidgets
 Image has none); and the rows wrap in a narrow window or at a large zoom instead of cutting their buttons' text.
 
