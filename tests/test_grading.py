@@ -173,7 +173,7 @@ def test_graded_cells_are_well_formed(path):
 ANSWERED_BY = {
     "newton_step": ("laplace_map",),
     "sensor_readings": ("resample", "_bins", "compute_metrics"),
-    "peak_force_rate": ("rise_rates", "compute_metrics"),
+    "peak_force_rate": ("rise_rates", "peak_rate", "compute_metrics"),
 }
 
 

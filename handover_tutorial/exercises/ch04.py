@@ -1,8 +1,8 @@
 """Checks for the exercises of chapter 4 (one handover): the sensor's 50 Hz readings, and the peak force rate.
 
 The student's functions are compared with :func:`handover_tutorial.sim.metrics.resample` and with the peak force
-rate of :func:`handover_tutorial.sim.metrics.compute_metrics` (the largest of
-:func:`~handover_tutorial.sim.metrics.rise_rates`) on records drawn here, not on the notebook's. The records'
+rate of :func:`handover_tutorial.sim.metrics.compute_metrics` (:func:`~handover_tutorial.sim.metrics.peak_rate`)
+on records drawn here, not on the notebook's. The records'
 sample times are jittered, so that no sample falls exactly on a bin edge, where rounding would decide the bin.
 """
 
@@ -71,11 +71,6 @@ def check_sensor_readings(student: Callable | None = None, seed: int | None = No
     passed(f"sensor_readings matches the package on {len(cases)} records")
 
 
-def _expected_peak_rate(bin_times: np.ndarray, bin_forces: np.ndarray) -> float:
-    _, rates = metrics.rise_rates(bin_times, np.linalg.norm(bin_forces, axis=1))
-    return max(0.0, float(rates.max())) if rates.size else math.nan
-
-
 def check_peak_force_rate(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``peak_force_rate(bin_times, bin_forces) -> float``.
 
@@ -95,7 +90,7 @@ def check_peak_force_rate(student: Callable | None = None, seed: int | None = No
         "one reading": (bin_times[:1], rising[:1]),
     }
     for label, (times, forces) in cases.items():
-        expected = _expected_peak_rate(times, forces)
+        expected = metrics.peak_rate(times, np.linalg.norm(forces, axis=1))
         value = call_student(student, times, forces, what="peak_force_rate")
         if value is None:
             raise AssertionError(f"{label}: peak_force_rate returned None (did you forget `return`? With fewer than "

@@ -41,10 +41,6 @@ class _DrawItYourself(LinearGaussianPolicy):
                              "exercise: draw ω = a + A s + L z yourself (policy.mean, policy.Sigma, policy.clip)")
 
 
-def _policy(a, A, Sigma, lower, upper) -> _DrawItYourself:
-    return _DrawItYourself(a, A, Sigma, lower, upper)
-
-
 def _beyond_margin(z: np.ndarray) -> tuple[int, ...] | None:
     """The index of the largest |z| (standard errors) when it is beyond :data:`MARGIN`, else None."""
     k = tuple(int(i) for i in np.unravel_index(int(np.argmax(np.abs(z))), z.shape))
@@ -149,7 +145,7 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
     A = rng.normal(scale=3.0, size=(d, 1))
     std = rng.uniform(0.3, 1.5, size=d)
     sigma = _correlated_covariance(rng, std)
-    policy = _policy(a, A, sigma, a - 1e3, a + 1e3)
+    policy = _DrawItYourself(a, A, sigma, a - 1e3, a + 1e3)
     observed = rng.uniform(0.1, 1.0, size=(6, 1))
     observed = np.vstack([observed, observed[:1]])  # one context observed twice
     label = "ω given s"
@@ -158,7 +154,7 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
     _check_distribution(contexts, omegas, policy, label)
 
     # 2. Every number comes from the generator passed in.
-    small = _policy(a, A, sigma, a - 1e3, a + 1e3)
+    small = _DrawItYourself(a, A, sigma, a - 1e3, a + 1e3)
     seed_value = int(rng.integers(2**31))
     first = _draw(student, small, observed, 50, np.random.default_rng(seed_value), "the same seed twice")
     second = _draw(student, small, observed, 50, np.random.default_rng(seed_value), "the same seed twice")
@@ -174,7 +170,7 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
                              "the noise from the rng argument too, not from a generator of your own")
 
     # 3. Draws outside the bounds are clipped to them, as the robot would run them.
-    bounded = _policy([0.9, 0.5], [[0.0], [0.0]], np.diag([0.1**2, 0.3**2]), [0.0, 0.0], [1.0, 1.0])
+    bounded = _DrawItYourself([0.9, 0.5], [[0.0], [0.0]], np.diag([0.1**2, 0.3**2]), [0.0, 0.0], [1.0, 1.0])
     n = 5000
     contexts, omegas = _draw(student, bounded, observed, n, np.random.default_rng(rng.integers(2**31)),
                              "bounds [0, 1]")
@@ -194,7 +190,7 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
 
     # 4. The handover's own bounds: policy.clip also keeps d_min at least 50 mm below d_max.
     start = LinearGaussianPolicy.initial()
-    handover = _policy(start.a, start.A, start.Sigma, start.lower, start.upper)
+    handover = _DrawItYourself(start.a, start.A, start.Sigma, start.lower, start.upper)
     contexts, omegas = _draw(student, handover, observed, 5000, np.random.default_rng(rng.integers(2**31)),
                              "the handover's initial policy")
     gap = omegas[:, params.NAMES.index("d_max")] - omegas[:, params.NAMES.index("d_min")]

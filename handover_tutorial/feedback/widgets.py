@@ -299,9 +299,7 @@ class RatingPanel:
         if "rating" in answer:
             tooltip = f"rate this handover {answer['rating']} of {RATING_MAX} ({RATING_MIN} worst, {RATING_MAX} best)"
         elif "preference" in answer:
-            tooltip = f"this handover was {description} than the previous one"
-            if answer["preference"] == "same":
-                tooltip = "this handover was about the same as the previous one"
+            tooltip = _comparison_tooltip(answer["preference"])
         else:
             tooltip = "skip: no answer about this handover (it still counts as seen)"
         button = widgets.Button(
@@ -346,8 +344,7 @@ class RatingPanel:
         for key, button in self.preference_buttons.items():
             button.disabled = not has_previous
             if has_previous:
-                relation = "about the same as" if key == "same" else f"{PREFERENCES[key]} than"
-                button.tooltip = f"this handover was {relation} the previous one, episode {view.previous_id}"
+                button.tooltip = _comparison_tooltip(key, view.previous_id)
         self.skip_button.disabled = False
 
     def finish(self, message: str = "all done: thank you for your answers", *,
@@ -435,6 +432,13 @@ class RatingPanel:
         if self.view is not None:
             following = self.buttons[position]
             (following if not following.disabled else self.rating_buttons[0]).focus()
+
+
+def _comparison_tooltip(key: str, previous_id: int | None = None) -> str:
+    """What a comparison button means: "this handover was better than the previous one, episode 3"."""
+    relation = "about the same as" if key == "same" else f"{PREFERENCES[key]} than"
+    return f"this handover was {relation} the previous one" + ("" if previous_id is None else
+                                                               f", episode {previous_id}")
 
 
 def _error_html(message: str) -> str:

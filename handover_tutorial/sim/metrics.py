@@ -144,8 +144,7 @@ def compute_metrics(
     force_mag = np.linalg.norm(bins[:, :3], axis=1)
     torque_mag = np.linalg.norm(bins[:, 3:], axis=1)
     peak = int(np.argmax(force_mag))
-    _, rates = rise_rates(bin_times, force_mag)
-    peak_force_rate = max(0.0, float(rates.max())) if rates.size else math.nan
+    peak_force_rate = peak_rate(bin_times, force_mag)
 
     nan = math.nan
     start = contact_start_bin(force_mag, peak, contact_threshold)
@@ -177,6 +176,13 @@ def rise_rates(bin_times: np.ndarray, force_mag: np.ndarray) -> tuple[np.ndarray
     force rate is the largest of these rates.
     """
     return 0.5 * (bin_times[1:] + bin_times[:-1]), np.diff(force_mag) / np.diff(bin_times)
+
+
+def peak_rate(bin_times: np.ndarray, force_mag: np.ndarray) -> float:
+    """The peak force rate in N/s: the largest of :func:`rise_rates`. 0 when |F| never rises (its fall at the
+    release is no jerk), NaN with fewer than two bins."""
+    _, rates = rise_rates(bin_times, force_mag)
+    return max(0.0, float(rates.max())) if rates.size else math.nan
 
 
 def contact_start_bin(force_mag: np.ndarray, peak: int, threshold: float = CONTACT_THRESHOLD) -> int | None:
