@@ -171,6 +171,7 @@ def test_graded_cells_are_well_formed(path):
 
 # The package function whose code answers an exercise, where it is not the exercise's own name.
 ANSWERED_BY = {
+    "forward_kinematics": ("link_frames",),
     "newton_step": ("laplace_map",),
     "sensor_readings": ("resample", "_bins", "compute_metrics"),
     "peak_force_rate": ("rise_rates", "peak_rate", "compute_metrics"),
