@@ -49,10 +49,12 @@ def check_fps(fps, limit: float = FPS_MAX) -> float:
     return number
 
 
-def frames_to_gif(frames: Sequence[np.ndarray], fps: float = 15.0) -> bytes:
-    """An endlessly looping animated GIF of ``frames``: (H, W, 3) uint8 RGB images, all the same size; fps in
-    Hz.
+def frames_to_gif(frames: Sequence[np.ndarray], fps: float = 15.0, loop: bool = True, comment: bytes = b"") -> bytes:
+    """An animated GIF of ``frames``: (H, W, 3) uint8 RGB images, all the same size; fps in Hz.
 
+    loop: True for a GIF that plays again and again (a file to keep), False for one that plays once and stops
+    on its last frame (the rating panel's: moving content that starts by itself should not go on for ever);
+    comment: stored in the GIF and not shown, so that the same frames with another comment give other bytes.
     Raises ValueError for no frames, a wrong shape or dtype, mixed sizes, or fps outside (0, FPS_MAX].
     """
     from PIL import Image
@@ -72,9 +74,13 @@ def frames_to_gif(frames: Sequence[np.ndarray], fps: float = 15.0) -> bytes:
             raise ValueError(f"frame {i} has shape {frame.shape}, frame 0 has {first.shape}; all must match")
         images.append(Image.fromarray(frame, "RGB"))
     buffer = io.BytesIO()
+    # Without a loop count (the NETSCAPE2.0 extension) a browser plays the animation once.
+    extra = {"loop": 0} if loop else {}
+    if comment:
+        extra["comment"] = bytes(comment)
     images[0].save(
         buffer, format="GIF", save_all=True, append_images=images[1:], duration=gif_delays(len(images), fps),
-        loop=0,
+        **extra,
     )
     return buffer.getvalue()
 

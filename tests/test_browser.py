@@ -77,7 +77,14 @@ def test_rating_and_comparison_clicks_reach_the_log(lab, tmp_path):
             expect(panel).to_be_visible(timeout=90_000)
             label = page.locator(".handover-episode-label")
             expect(label).to_contain_text("episode 0", timeout=10_000)
-            expect(page.locator(".handover-replay")).to_be_visible()
+            replay = page.locator(".handover-replay")
+            expect(replay).to_be_visible()
+            # The replay plays once; "play again" gives the browser a new image, which it shows from the start.
+            first_play = replay.get_attribute("src")
+            page.locator(".handover-play-again").click()
+            expect(replay).not_to_have_attribute("src", first_play or "", timeout=10_000)
+            wait_for(lambda: replay.evaluate("img => img.complete && img.naturalWidth > 0") or None, 10,
+                     "the replay's second play to load")
             # The first episode has nothing to compare with.
             expect(page.locator(".handover-better")).to_be_hidden()
 

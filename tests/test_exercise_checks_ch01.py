@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
 import pytest
@@ -123,16 +124,9 @@ FK_MISTAKES = {
     "reversed product": (_reversed_product, "multiplied in the wrong order"),
     "one joint short": (lambda joints, q, base: forward_kinematics(joints[:-1], q[:-1], base),
                         "last link's parent"),
-    "exercise 1 wrong": (lambda joints, q, base: _with_transform(TRANSFORM_MISTAKES["minus q"][0], joints, q, base),
-                         "mm away from where PyBullet puts it.*mend that first"),
+    "degrees": (lambda joints, q, base: forward_kinematics(joints, np.degrees(q), base),
+                "mm away from where PyBullet puts it.*difference is in the chain itself"),
 }
-
-
-def _with_transform(transform, joints, q, base):
-    result = pose(np.eye(3), base)
-    for joint, angle in zip(joints, q, strict=True):
-        result = result @ transform(joint.xyz, joint.rpy, joint.axis, angle)
-    return result
 
 
 @pytest.mark.parametrize("name", list(FK_MISTAKES))
@@ -140,6 +134,18 @@ def test_forward_kinematics_mistakes_are_named(name):
     wrong, message = FK_MISTAKES[name]
     with pytest.raises(AssertionError, match=message):
         ch01.check_forward_kinematics(wrong)
+
+
+def test_a_mistake_in_exercise_1_costs_exercise_2_nothing():
+    """The student's forward_kinematics calls their joint_transform by name; while it is checked, the package's
+    stands in, and the student's is back afterwards."""
+    wrong = TRANSFORM_MISTAKES["minus q"][0]
+    notebook = {**globals(), "joint_transform": wrong}
+    students = types.FunctionType(forward_kinematics.__code__, notebook)
+    ch01.check_forward_kinematics(students)
+    assert notebook["joint_transform"] is wrong
+    with pytest.raises(AssertionError, match="turns by −q"):
+        ch01.check_joint_transform(notebook["joint_transform"])
 
 
 def _frames(joints, q, base):
@@ -181,6 +187,6 @@ def test_the_checks_give_the_same_verdict_on_every_run():
     messages = []
     for _ in range(2):
         with pytest.raises(AssertionError) as caught:
-            ch01.check_forward_kinematics(FK_MISTAKES["exercise 1 wrong"][0])
+            ch01.check_forward_kinematics(FK_MISTAKES["degrees"][0])
         messages.append(str(caught.value))
     assert messages[0] == messages[1]

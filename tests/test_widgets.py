@@ -171,6 +171,43 @@ def test_replay_is_an_animated_gif_of_the_frames(chain):
     assert panel.replay.layout.display is None
 
 
+def test_the_replay_plays_once_and_play_again_plays_it_once_more(chain):
+    """Moving content that starts by itself must stop or be stoppable: the panel's GIF has no loop count, so a
+    browser plays it once; "play again" sends the same frames as new bytes, which the browser plays from the
+    start."""
+    _, panel = chain
+    first = panel.replay.value
+    with PILImage.open(io.BytesIO(first)) as gif:
+        assert "loop" not in gif.info  # no NETSCAPE2.0 extension: played once
+    assert panel.play_again.layout.display is None
+    panel.play_again.click()
+    again = panel.replay.value
+    assert again != first
+    with PILImage.open(io.BytesIO(first)) as a, PILImage.open(io.BytesIO(again)) as b:
+        assert "loop" not in b.info and a.n_frames == b.n_frames
+        for k in range(a.n_frames):
+            a.seek(k)
+            b.seek(k)
+            assert np.array_equal(np.asarray(a.convert("RGB")), np.asarray(b.convert("RGB")))
+            assert a.info["duration"] == b.info["duration"]
+    panel.play_again.click()
+    assert panel.replay.value not in (first, again)  # every play is new to the browser
+    panel.show(EpisodeView(1, panel.view.metrics, 0.3, frames=[]))  # no replay: nothing to play again
+    assert panel.play_again.layout.display == "none"
+    panel.replay_again()
+    assert panel.replay.value == b""
+
+
+def test_a_gif_written_to_keep_loops_and_a_comment_leaves_the_frames_alone():
+    frames = synthetic_frames()
+    with PILImage.open(io.BytesIO(frames_to_gif(frames, 10.0))) as gif:
+        assert gif.info["loop"] == 0  # for ever
+    plain, commented = frames_to_gif(frames, 10.0, loop=False), frames_to_gif(frames, 10.0, loop=False, comment=b"x")
+    with PILImage.open(io.BytesIO(commented)) as gif:
+        assert gif.info["comment"] == b"x"
+    assert plain != commented
+
+
 def test_metrics_table_has_units(chain):
     _, panel = chain
     table = panel.metrics.value

@@ -16,7 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from handover_tutorial.exercises.common import assert_close, assert_shape, call_student, check_rng, lookup, passed
+from handover_tutorial.exercises.common import (
+    assert_close,
+    assert_shape,
+    call_student,
+    check_rng,
+    in_place_of,
+    lookup,
+    passed,
+)
 from handover_tutorial.sim import bullet, kinematics
 from handover_tutorial.sim.kinematics import Joint
 
@@ -206,14 +214,22 @@ def check_joint_transform(student: Callable | None = None, seed: int | None = No
 # --- exercise 2 -----------------------------------------------------------------------------------------------
 
 
-def _hint_exercise_1() -> str:
-    return (" (forward_kinematics builds on your joint_transform: if exercise 1's check fails, mend that first)")
+def _package_joint_transform(xyz, rpy, axis, q):
+    """Exercise 1's answer from the package."""
+    return kinematics.joint_transform(xyz, rpy, axis, q)
 
 
 def check_forward_kinematics(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``forward_kinematics(joints, q, base_position) -> (4, 4)``: the world pose of the last link's frame
     of a serial chain of revolute joints (``kinematics.Joint``) at angles q, the root link at base_position."""
     student = lookup(student, "forward_kinematics")
+    # The student's forward kinematics calls joint_transform by name: the package's stands in for exercise 1's.
+    with in_place_of(student, "joint_transform", _package_joint_transform):
+        _check_forward_kinematics(student, seed)
+    passed("forward_kinematics matches PyBullet on 5 arms: the iiwa at 3 postures and 2 random arms")
+
+
+def _check_forward_kinematics(student: Callable, seed: int | None) -> None:
     cases = _cases(seed, 110)
     for label, urdf, chain, q, base in cases:
         reported, _ = pybullet_kinematics(urdf, q, base)
@@ -244,8 +260,9 @@ def check_forward_kinematics(student: Callable | None = None, seed: int | None =
         raise AssertionError(
             f"{label}: your last link's frame is {1e3 * position_error:.3g} mm away from where PyBullet puts it, at "
             f"{np.round(pose[:3, 3], 4).tolist()} m against {np.round(expected[:3, 3], 4).tolist()} m (rotations "
-            f"differ by up to {float(np.abs(pose[:3, :3] - expected[:3, :3]).max()):.3g}){_hint_exercise_1()}")
-    passed(f"forward_kinematics matches PyBullet on {len(cases)} arms: the iiwa at 3 postures and 2 random arms")
+            f"differ by up to {float(np.abs(pose[:3, :3] - expected[:3, :3]).max()):.3g}). This check runs your "
+            "forward_kinematics with the package's joint_transform in place of yours, so the difference is in the "
+            "chain itself: where it starts, the order of the product, or which joints it takes")
 
 
 # --- exercise 3 -----------------------------------------------------------------------------------------------

@@ -9,7 +9,6 @@ on inputs drawn here, not on the notebook's.
 from __future__ import annotations
 
 from collections.abc import Callable
-from contextlib import contextmanager
 
 import numpy as np
 
@@ -18,6 +17,7 @@ from handover_tutorial.exercises.common import (
     assert_shape,
     call_student,
     check_rng,
+    in_place_of,
     lookup,
     passed,
     unpack,
@@ -108,22 +108,6 @@ def _package_probit_grad_hess(f, preferences, sigma_p):
     return -loglik_grad, W
 
 
-@contextmanager
-def _exercise_one_from_the_package(student: Callable):
-    """While the Newton step is checked, the student's ``probit_grad_hess`` (which the step calls by name from the
-    notebook) is the package's, so that one mistake in exercise 1 does not cost exercise 2's points too."""
-    namespace = getattr(student, "__globals__", None)
-    if not isinstance(namespace, dict) or "probit_grad_hess" not in namespace:
-        yield
-        return
-    own = namespace["probit_grad_hess"]
-    namespace["probit_grad_hess"] = _package_probit_grad_hess
-    try:
-        yield
-    finally:
-        namespace["probit_grad_hess"] = own
-
-
 def check_newton_step(student: Callable | None = None, seed: int | None = None, n_cases: int = 3) -> None:
     """Check ``newton_step(K, f, preferences, ratings, sigma_p, sigma_r, mean) -> f_new``.
 
@@ -135,7 +119,8 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
     student = lookup(student, "newton_step")
-    with _exercise_one_from_the_package(student):
+    # The step calls probit_grad_hess by name: the package's stands in for the student's exercise 1 meanwhile.
+    with in_place_of(student, "probit_grad_hess", _package_probit_grad_hess):
         _check_newton_step(student, seed, n_cases)
     passed(f"newton_step matches the package on {n_cases} random problems and converges to its MAP")
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import inspect
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -78,6 +79,23 @@ def lookup(namespace_or_function: Callable | Mapping[str, Any] | None, name: str
     if not callable(function):
         raise AssertionError(f"`{name}` exists but is a {type(function).__name__}, not a function.")
     return function
+
+
+@contextmanager
+def in_place_of(student: Callable, name: str, replacement: Callable) -> Iterator[None]:
+    """While the block runs, the function ``name`` that ``student`` calls by name from its notebook is
+    ``replacement`` (the package's answer to an earlier exercise), so that one mistake in that exercise does not
+    cost the points of this one too. Nothing changes when the student's globals hold no ``name``."""
+    namespace = getattr(student, "__globals__", None)
+    if not isinstance(namespace, dict) or name not in namespace:
+        yield
+        return
+    own = namespace[name]
+    namespace[name] = replacement
+    try:
+        yield
+    finally:
+        namespace[name] = own
 
 
 def call_student(function: Callable, *args: Any, what: str | None = None, **kwargs: Any) -> Any:

@@ -1,26 +1,28 @@
 """The rating panel: a person watches a handover, reads its metrics, answers; each answer is logged at once.
 
-Chapter 9 ("Rate it yourself") uses it; chapter 5 ("Feedback") derives the records it writes. The panel shows
-an episode's replay (an animated GIF made from rendered frames, which JupyterLab 4 and VS Code both display in
-an ``ipywidgets.Image``), a small table of its metrics with units, ten rating buttons (1 worst ... 10 best),
-three buttons comparing it with the previous episode ("better", "worse", "about the same"; disabled and hidden
-when there is no previous episode) and "skip".
+Chapter 9 ("Rate it yourself") uses it; chapter 5 ("Feedback") derives the records it writes. The panel shows an
+episode's replay (an animated GIF made from rendered frames, which JupyterLab 4 and VS Code both display in an
+``ipywidgets.Image``; it plays once, and "play again" plays it once more), a small table of its metrics with units,
+ten rating buttons (1 worst ... 10 best), three buttons comparing it with the previous episode ("better", "worse",
+"about the same"; disabled and hidden when there is no previous episode) and "skip".
 
-Nothing here runs a simulator: the panel displays an :class:`EpisodeView` it is given and hands every answer
-to a callback, which returns the next view. :func:`rate` is the same answer without a browser: tests and
-graders call it directly, and the panel's buttons call it too, so the two can never disagree.
+Nothing here runs a simulator: the panel displays an :class:`EpisodeView` it is given and hands every answer to a
+callback, which returns the next view. :func:`rate` is the same answer without a browser: tests and graders call it
+directly, and the panel's buttons call it too, so the two can never disagree.
 
 For a student without a mouse or with a screen reader: every answer can be given from the keyboard, and after a
 click the focus is on the same answer of the next episode (the buttons are new for each episode); each button's
-tooltip says what its answer means; the error line is an alert and the status line a polite live region (an
-HTML widget replaces its content element on each change, so a screen reader may not read every status out); the
-metrics table has a caption and headers; the replay has a caption in place of alternative text (an ipywidgets
-Image has none); and the rows wrap in a narrow window or at a large zoom instead of cutting their buttons' text.
+tooltip says what its answer means; the error line is an alert and the status line a polite live region (an HTML
+widget replaces its content element on each change, so a screen reader may not read every status out); the metrics
+table has a caption and headers; the replay has a caption in place of alternative text (an ipywidgets Image has
+none); the replay stops by itself after one play (a looping one could not be paused); and the rows wrap in a narrow
+window or at a large zoom instead of cutting their buttons' text.
 
-Every button carries a stable identity for browser tests: its ``description`` ("1".."10", "better", "worse",
-"about the same", "skip") and a CSS class (``handover-rate-7``, ``handover-better``, ``handover-worse``,
-``handover-same``, ``handover-skip``). The panel itself has the class ``handover-panel``, its episode label
-``handover-episode-label``, its status line ``handover-status`` and its error line ``handover-error``.
+Every button carries a stable identity for browser tests: its ``description`` ("1".."10", "better", "worse", "about
+the same", "skip") and a CSS class (``handover-rate-7``, ``handover-better``, ``handover-worse``,
+``handover-same``, ``handover-skip``; the replay's button ``handover-play-again``). The panel itself has the class
+``handover-panel``, its episode label ``handover-episode-label``, its status line ``handover-status`` and its error
+line ``handover-error``.
 """
 
 from __future__ import annotations
@@ -246,6 +248,13 @@ class RatingPanel:
         # An image widget has no alternative text: the caption under it says what it shows.
         self.replay_caption = widgets.HTML(value="")
         self.replay_caption.add_class("handover-replay-caption")
+        # The replay plays once: "play again" shows it once more (a GIF that loops for ever cannot be paused).
+        self.play_again = widgets.Button(description="play again", icon="play", tooltip="play this handover's "
+                                         "replay once more", layout=widgets.Layout(width="auto"))
+        self.play_again.add_class("handover-play-again")
+        self.play_again.on_click(lambda _: self.replay_again())
+        self._plays = 0
+        self._replay_source = None
         self.no_replay = widgets.HTML(value="<i>no replay (rendering is switched off)</i>")
         self.metrics = widgets.HTML(value="")
         self.compare_label = widgets.HTML(value="")
@@ -262,7 +271,8 @@ class RatingPanel:
         self.widget = widgets.VBox(
             [
                 self.label,
-                widgets.HBox([widgets.VBox([self.replay, self.replay_caption, self.no_replay]), self.metrics],
+                widgets.HBox([widgets.VBox([self.replay, self.replay_caption, self.play_again, self.no_replay]),
+                              self.metrics],
                              layout=_wrapping()),
                 self.answer_box,
                 self.status,
@@ -318,7 +328,9 @@ class RatingPanel:
     def show(self, view: EpisodeView) -> None:
         """Display ``view`` with a fresh set of buttons, enabled where they apply (no comparison for the first
         episode)."""
-        gif = frames_to_gif(view.frames, view.fps) if len(view.frames) else b""
+        gif = frames_to_gif(view.frames, view.fps, loop=False) if len(view.frames) else b""
+        self._plays = 1
+        self._replay_source = (view.frames, view.fps) if gif else None
         self._new_buttons()
         self.view = view
         self.finished = False
@@ -332,6 +344,7 @@ class RatingPanel:
         self.label.value = title
         self.replay.value = gif
         self.replay.layout.display = None if gif else "none"
+        self.play_again.layout.display = None if gif else "none"
         self.no_replay.layout.display = "none" if gif else None
         self.metrics.value = metrics_table_html(view.metrics, view.context, view.omega)
         has_previous = view.previous_id is not None
@@ -358,6 +371,17 @@ class RatingPanel:
             button.disabled = True
         self.answer_box.layout.display = "none"
         self.label.value = f"<b>{html.escape(message)}</b>"
+
+    def replay_again(self) -> None:
+        """Play the replay on show once more (what "play again" does); nothing when there is none.
+
+        The same frames with another comment make other bytes: the browser gets a new image and plays it from
+        its first frame (the same bytes again would not reach it)."""
+        if self._replay_source is None:
+            return
+        frames, fps = self._replay_source
+        self._plays += 1
+        self.replay.value = frames_to_gif(frames, fps, loop=False, comment=f"play {self._plays}".encode())
 
     # -- answering -------------------------------------------------------------------------------------------
     def submit(self, *, rating: int | None = None, preference: str | None = None, skip: bool = False) -> list:
