@@ -88,6 +88,7 @@ TRANSFORM_MISTAKES = {
     "always about z": (lambda xyz, rpy, axis, q: joint_transform(xyz, rpy, (0, 0, 1), q), "about the z axis"),
     "last row": (lambda xyz, rpy, axis, q: joint_transform(xyz, rpy, axis, q) * np.array([1, 1, 1, 0])[:, None],
                  "last row of a homogeneous transform"),
+    "transposed": (lambda xyz, rpy, axis, q: joint_transform(xyz, rpy, axis, q).T, "transpose of the answer"),
     "a 3 x 3 rotation": (lambda xyz, rpy, axis, q: joint_transform(xyz, rpy, axis, q)[:3, :3],
                          "expected shape \\(4, 4\\), got shape \\(3, 3\\)"),
     "degrees": (lambda xyz, rpy, axis, q: joint_transform(xyz, np.degrees(rpy), axis, q), "the transform"),
@@ -124,9 +125,41 @@ FK_MISTAKES = {
     "reversed product": (_reversed_product, "multiplied in the wrong order"),
     "one joint short": (lambda joints, q, base: forward_kinematics(joints[:-1], q[:-1], base),
                         "last link's parent"),
-    "degrees": (lambda joints, q, base: forward_kinematics(joints, np.degrees(q), base),
-                "mm away from where PyBullet puts it.*difference is in the chain itself"),
+    "left product": (lambda joints, q, base: _left_product(joints, q, base), "multiplies the pose from the left"),
 }
+
+
+def _left_product(joints, q, base_position):
+    transform = pose(np.eye(3), base_position)
+    for joint, angle in zip(joints, q, strict=True):
+        transform = joint_transform(joint.xyz, joint.rpy, joint.axis, angle) @ transform
+    return transform
+
+
+def in_degrees(joints, q, base_position):
+    transform = pose(np.eye(3), base_position)
+    for joint, angle in zip(joints, q, strict=True):
+        transform = transform @ joint_transform(joint.xyz, joint.rpy, joint.axis, np.degrees(angle))
+    return transform
+
+
+def test_a_chain_that_is_wrong_otherwise_is_told_where_to_look():
+    """A student's chain that calls joint_transform runs with the package's: the message says that the mistake
+    is in the chain. One that does its own maths inline is not told so."""
+    with pytest.raises(AssertionError, match="mm away from where PyBullet puts it.*in the chain itself"):
+        ch01.check_forward_kinematics(in_degrees)
+
+    def inline(joints, q, base_position):
+        transform = pose(np.eye(3), base_position)
+        for joint, angle in zip(joints, q, strict=True):
+            roll, pitch, yaw = joint.rpy
+            transform = transform @ pose(rot("z", yaw) @ rot("y", pitch) @ rot("x", roll) @ about(joint.axis, -angle),
+                                         joint.xyz)
+        return transform
+
+    with pytest.raises(AssertionError, match="mm away from where PyBullet puts it") as caught:
+        ch01.check_forward_kinematics(inline)
+    assert "in place of yours" not in str(caught.value)
 
 
 @pytest.mark.parametrize("name", list(FK_MISTAKES))
@@ -165,6 +198,9 @@ JACOBIAN_MISTAKES = {
         f[:3, 2], p - f[:3, 3])), "their frame's z axis"),
     "parent's rotation": (lambda joints, q, base: _columns(joints, q, base, lambda j, f, parent, p: np.cross(
         parent[:3, :3] @ j.axis, p - f[:3, 3])), "parent link's rotation"),
+    "both from the parent (textbook DH)": (lambda joints, q, base: _columns(joints, q, base, lambda j, f, parent, p:
+                                            np.cross(parent[:3, :3] @ j.axis, p - parent[:3, 3])),
+                                            "Denavit–Hartenberg"),
     "parent's origin": (lambda joints, q, base: _columns(joints, q, base, lambda j, f, parent, p: np.cross(
         f[:3, :3] @ j.axis, p - parent[:3, 3])), "through its parent link's origin"),
     "transposed": (lambda joints, q, base: position_jacobian(joints, q, base).T, "one row per coordinate"),
@@ -187,6 +223,6 @@ def test_the_checks_give_the_same_verdict_on_every_run():
     messages = []
     for _ in range(2):
         with pytest.raises(AssertionError) as caught:
-            ch01.check_forward_kinematics(FK_MISTAKES["degrees"][0])
+            ch01.check_forward_kinematics(in_degrees)
         messages.append(str(caught.value))
     assert messages[0] == messages[1]

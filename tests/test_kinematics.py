@@ -80,6 +80,46 @@ def test_a_base_orientation_turns_the_whole_arm():
     np.testing.assert_allclose(turned[:3, 3], (0.1 - y, 0.2 + x, 0.3 + z), atol=1e-12)
 
 
+def test_an_axis_of_any_length_is_taken_as_its_direction():
+    """The URDF specification gives unit axes; a joint built by hand with a longer one turns and moves as with
+    the unit vector, in the forward kinematics and in the Jacobian alike."""
+    long = [Joint("a", "revolute", "l0", "l1", (0.1, 0, 0.2), (0.3, 0, 0), (0, 0, 2.0)),
+            Joint("b", "prismatic", "l1", "l2", (0, 0.2, 0), (0, 0.5, 0), (3.0, 0, 4.0))]
+    unit = [Joint("a", "revolute", "l0", "l1", (0.1, 0, 0.2), (0.3, 0, 0), (0, 0, 1.0)),
+            Joint("b", "prismatic", "l1", "l2", (0, 0.2, 0), (0, 0.5, 0), (0.6, 0, 0.8))]
+    assert long[1].axis == pytest.approx((0.6, 0.0, 0.8))
+    q = [0.7, 0.25]
+    np.testing.assert_allclose(kinematics.forward_kinematics(long, q), kinematics.forward_kinematics(unit, q))
+    exact = kinematics.position_jacobian(long, q)
+    numeric = kinematics.jacobian_by_differences(lambda x: kinematics.forward_kinematics(long, x)[:3, 3], q)
+    np.testing.assert_allclose(exact, numeric, atol=1e-9)
+    with pytest.raises(ValueError, match="a's axis = .* has length 0"):
+        Joint("a", "revolute", "l0", "l1", (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    assert Joint("f", "fixed", "l0", "l1", (0, 0, 0), (0, 0, 0), (0, 0, 0)).axis == (0.0, 0.0, 0.0)
+
+
+def test_a_turned_base_turns_pybullet_s_jacobian_into_the_base_frame():
+    """What the module's docstring says of calculateJacobian: for a turned base it is Rᵀ times ours."""
+    chain = kinematics.urdf_chain(IIWA)
+    quat = (0.0, math.sin(0.2), math.sin(0.3), 1.0)
+    quat = tuple(np.asarray(quat) / np.linalg.norm(quat))
+    q = np.linspace(-1, 1, 7)
+    with World() as world:
+        c = world.client
+        body = p.loadURDF(str(IIWA), basePosition=(0.1, 0.2, 0.3), baseOrientation=quat, useFixedBase=True,
+                          physicsClientId=c)
+        for j, v in enumerate(q):
+            p.resetJointState(body, j, v, physicsClientId=c)
+        state = p.getLinkState(body, 6, computeForwardKinematics=1, physicsClientId=c)
+        linear, _ = p.calculateJacobian(body, 6, [0, 0, 0], q.tolist(), [0.0] * 7, [0.0] * 7, physicsClientId=c)
+    np.testing.assert_allclose(kinematics.forward_kinematics(chain, q, (0.1, 0.2, 0.3), quat)[:3, 3], state[4],
+                               atol=1e-6)
+    turn = kinematics.base_transform((0, 0, 0), quat)[:3, :3]
+    ours = kinematics.position_jacobian(chain, q, (0.1, 0.2, 0.3), quat)
+    np.testing.assert_allclose(np.asarray(linear), turn.T @ ours, atol=1e-12)
+    assert np.abs(np.asarray(linear) - ours).max() > 0.1
+
+
 def test_the_jacobian_is_the_derivative_of_the_forward_kinematics():
     chain = kinematics.urdf_chain(IIWA)
     q = np.random.default_rng(5).uniform(-2, 2, 7)
@@ -122,6 +162,28 @@ def test_bad_input_is_refused_with_its_value_named(tmp_path):
         kinematics.urdf_chain(branching)
     with pytest.raises(ValueError, match="step"):
         kinematics.jacobian_by_differences(lambda x: x[:3], np.zeros(3), step=0.0)
+    loop = tmp_path / "loop.urdf"
+    loop.write_text('<robot name="r"><link name="base"/><link name="b"/><link name="c"/>'
+                    '<joint name="bc" type="fixed"><parent link="b"/><child link="c"/></joint>'
+                    '<joint name="cb" type="fixed"><parent link="c"/><child link="b"/></joint></robot>')
+    with pytest.raises(ValueError, match="form a loop above 'b'"):
+        kinematics.urdf_chain(loop, "b")
+    twice = tmp_path / "twice.urdf"
+    twice.write_text('<robot name="r"><link name="a"/><link name="b"/><link name="c"/>'
+                     '<joint name="ab" type="fixed"><parent link="a"/><child link="b"/></joint>'
+                     '<joint name="cb" type="fixed"><parent link="c"/><child link="b"/></joint></robot>')
+    with pytest.raises(ValueError, match="link 'b' of twice.urdf is the child of two joints, 'ab' and 'cb'"):
+        kinematics.urdf_chain(twice)
+    limit = tmp_path / "limit.urdf"
+    limit.write_text('<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="revolute">'
+                     '<parent link="a"/><child link="b"/><limit lower="-1" upper="one"/></joint></robot>')
+    with pytest.raises(ValueError, match="joint 'j': limit upper = 'one' is not a number"):
+        kinematics.urdf_chain(limit)
+    with pytest.raises(ValueError, match="q = array.*one finite number"):
+        kinematics.joint_transform((0, 0, 0), (0, 0, 0), (0, 0, 1), np.array([0.1, 0.2]))
+    # A fixed joint has no coordinate: whatever q is, it is not read.
+    np.testing.assert_array_equal(kinematics.joint_transform((1, 2, 3), (0, 0, 0), (0, 0, 0), math.nan, "fixed")[:3, 3],
+                                  [1, 2, 3])
     bad = tmp_path / "bad.urdf"
     bad.write_text('<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="revolute">'
                    '<parent link="a"/><child link="b"/><origin xyz="0 0 x"/></joint></robot>')

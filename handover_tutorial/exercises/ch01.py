@@ -107,7 +107,8 @@ def pybullet_kinematics(urdf: Path | str, q: np.ndarray, base_position: np.ndarr
     from handover_tutorial.sim.world import World
 
     p = bullet.import_pybullet()
-    with tempfile.TemporaryDirectory() as folder:
+    # Inside a graded cell any line PyBullet wrote on stderr (a warning about a URDF) would cost the points.
+    with tempfile.TemporaryDirectory() as folder, bullet.silenced():
         if isinstance(urdf, str):
             file = Path(folder) / "chain.urdf"
             file.write_text(urdf, encoding="utf-8")
@@ -115,9 +116,8 @@ def pybullet_kinematics(urdf: Path | str, q: np.ndarray, base_position: np.ndarr
             file = Path(urdf)
         with World() as world:
             c = world.client
-            with bullet.stdout_to_stderr():
-                body = p.loadURDF(str(file), basePosition=[float(v) for v in base_position], useFixedBase=True,
-                                  flags=p.URDF_IGNORE_VISUAL_SHAPES, physicsClientId=c)
+            body = p.loadURDF(str(file), basePosition=[float(v) for v in base_position], useFixedBase=True,
+                              flags=p.URDF_IGNORE_VISUAL_SHAPES, physicsClientId=c)
             n = p.getNumJoints(body, physicsClientId=c)
             moving = [j for j in range(n) if p.getJointInfo(body, j, physicsClientId=c)[2] != p.JOINT_FIXED]
             if len(q) != len(moving):
@@ -200,8 +200,11 @@ def check_joint_transform(student: Callable | None = None, seed: int | None = No
         transform = assert_shape(result, (4, 4), f"{label}: the transform")
         if not np.allclose(transform, expected, rtol=0, atol=_TOLERANCE):
             if not np.allclose(transform[3], [0.0, 0.0, 0.0, 1.0], rtol=0, atol=_TOLERANCE):
+                transposed = (" (it is the transpose of the answer: the rotation's columns are the child's axes, "
+                              "and xyz goes into the last column)"
+                              if np.allclose(transform.T, expected, rtol=0, atol=_TOLERANCE) else "")
                 raise AssertionError(f"{label}: the last row of a homogeneous transform is (0, 0, 0, 1), got "
-                                     f"{np.round(transform[3], 6).tolist()}")
+                                     f"{np.round(transform[3], 6).tolist()}{transposed}")
             for mistake, wrong in _transform_mistakes(joint.xyz, joint.rpy, joint.axis, q).items():
                 if np.allclose(transform, wrong, rtol=0, atol=_TOLERANCE):
                     raise AssertionError(f"{label}: {mistake}")
@@ -230,6 +233,7 @@ def check_forward_kinematics(student: Callable | None = None, seed: int | None =
 
 
 def _check_forward_kinematics(student: Callable, seed: int | None) -> None:
+    calls_exercise_1 = "joint_transform" in getattr(getattr(student, "__code__", None), "co_names", ())
     cases = _cases(seed, 110)
     for label, urdf, chain, q, base in cases:
         reported, _ = pybullet_kinematics(urdf, q, base)
@@ -245,7 +249,13 @@ def _check_forward_kinematics(student: Callable, seed: int | None) -> None:
         reversed_product = _pose(np.eye(3), base)
         for transform in reversed(transforms):
             reversed_product = reversed_product @ transform
+        left_product = _pose(np.eye(3), base)
+        for transform in transforms:
+            left_product = transform @ left_product
         mistakes = {
+            "each joint's transform multiplies the pose from the left (`pose = T @ pose`). A joint's transform is "
+            "taken in the frame reached so far, so it multiplies from the right: pose = pose @ T, which gives "
+            "T_base · T_1 · … · T_n": left_product,
             "the base position is left out: the root link stands at base_position, so the chain starts from "
             "Trans(base_position), not from the identity": kinematics.forward_kinematics(chain, q),
             "the joints' transforms are multiplied in the wrong order. Each joint places its child in its "
@@ -256,13 +266,14 @@ def _check_forward_kinematics(student: Callable, seed: int | None) -> None:
         for mistake, wrong in mistakes.items():
             if np.allclose(pose, wrong, rtol=0, atol=_TOLERANCE):
                 raise AssertionError(f"{label}: {mistake}")
-        position_error = float(np.linalg.norm(pose[:3, 3] - expected[:3, 3]))
+        position_error = float(np.linalg.norm(pose[:3, 3] - reported[:3, 3]))
+        where = (" This check runs your forward_kinematics with the package's joint_transform in place of yours, so "
+                 "the difference is in the chain itself: where it starts, the order of the product, or which joints "
+                 "it takes" if calls_exercise_1 else "")
         raise AssertionError(
             f"{label}: your last link's frame is {1e3 * position_error:.3g} mm away from where PyBullet puts it, at "
-            f"{np.round(pose[:3, 3], 4).tolist()} m against {np.round(expected[:3, 3], 4).tolist()} m (rotations "
-            f"differ by up to {float(np.abs(pose[:3, :3] - expected[:3, :3]).max()):.3g}). This check runs your "
-            "forward_kinematics with the package's joint_transform in place of yours, so the difference is in the "
-            "chain itself: where it starts, the order of the product, or which joints it takes")
+            f"{np.round(pose[:3, 3], 4).tolist()} m against {np.round(reported[:3, 3], 4).tolist()} m (rotations "
+            f"differ by up to {float(np.abs(pose[:3, :3] - reported[:3, :3]).max()):.3g}).{where}")
 
 
 # --- exercise 3 -----------------------------------------------------------------------------------------------
@@ -305,6 +316,11 @@ def check_position_jacobian(student: Callable | None = None, seed: int | None = 
             "(the child link's, after the origin's rpy): z_i = R_i · axis_i, with R_i from link_frames[i]":
                 np.column_stack([np.cross(parent[:3, :3] @ np.asarray(joint.axis), p - o)
                                  for joint, parent, o in zip(chain, parents, origins, strict=True)]),
+            "each joint's axis and origin are taken from its parent link's frame (z_{i−1} and o_{i−1}, as in the "
+            "Denavit–Hartenberg convention of textbooks). In a URDF a joint's frame is its child link's frame, "
+            "link_frames[i]: z_i = R_i · axis_i through its origin o_i":
+                np.column_stack([np.cross(parent[:3, :3] @ np.asarray(joint.axis), p - parent[:3, 3])
+                                 for joint, parent in zip(chain, parents, strict=True)]),
             "each joint's axis is taken through its parent link's origin. It passes through the joint's own "
             "frame origin o_i, where the joint's <origin> puts it":
                 np.column_stack([np.cross(z, p - parent[:3, 3]) for z, parent in zip(axes, parents, strict=True)]),

@@ -1,8 +1,14 @@
 """Forward kinematics and the Jacobian read straight from a URDF (chapter 1), in numpy alone.
 
 PyBullet computes where every link is (``getLinkState``) and the Jacobian (``calculateJacobian``); this module
-computes the same from the URDF's numbers, so that a chapter can show where they come from and a test can hold
-the two side by side. The robot never runs on it: the controllers ask PyBullet.
+computes them from the URDF's numbers, so that a chapter can show where they come from and a test can hold the two
+side by side. The robot never runs on it: the controllers ask PyBullet. Where the two differ:
+
+- this module scales every ``<axis>`` to length 1, as the URDF specification says it is; PyBullet moves a
+  prismatic joint with an axis of length 5 by 5 q (its Jacobian, by q);
+- :func:`position_jacobian` is in the world frame; PyBullet's ``calculateJacobian`` is in the base's frame, which
+  is the world frame only for a base that is not turned (the iiwa's is not): Rᵀ times this one for a base turned
+  by R.
 
 A URDF joint places its child link's frame in its parent link's frame: first the fixed ``<origin>`` (a
 translation ``xyz``, then a rotation ``rpy``), then the joint's own motion along or about its ``<axis>``, which
@@ -27,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 #: The joint types of the URDF specification that this module follows (``floating`` and ``planar`` joints
-#: have more than one coordinate and no single axis).
+#: have more than one coordinate each).
 KINDS = ("revolute", "continuous", "prismatic", "fixed")
 MOVING = ("revolute", "continuous", "prismatic")
 
@@ -50,6 +56,17 @@ class Joint:
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
     lower: float | None = None
     upper: float | None = None
+
+    def __post_init__(self):
+        # Plain floats, and an axis of length 1 (a fixed joint has no motion, so any axis will do for it).
+        for name in ("xyz", "rpy", "axis"):
+            values = np.asarray(getattr(self, name), dtype=float)
+            if values.shape != (3,) or not np.all(np.isfinite(values)):
+                raise ValueError(f"joint {self.name!r}: {name} = {getattr(self, name)!r}, expected three finite "
+                                 "numbers")
+            object.__setattr__(self, name, tuple(float(v) for v in values))
+        if self.kind != "fixed":
+            object.__setattr__(self, "axis", tuple(float(v) for v in unit_axis(self.axis, f"{self.name}'s axis")))
 
     @property
     def moves(self) -> bool:
@@ -81,12 +98,23 @@ def unit_axis(axis: Sequence[float], what: str = "axis") -> np.ndarray:
     return a / norm
 
 
+def _limit(limit: ET.Element | None, which: str, joint: str) -> float | None:
+    text = limit.get(which) if limit is not None else None
+    if text is None:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"joint {joint!r}: limit {which} = {text!r} is not a number") from None
+
+
 def urdf_chain(path: str | Path, tip: str | None = None) -> list[Joint]:
     """The joints from a URDF's root link to the link ``tip``, in order (fixed joints included).
 
-    path: the URDF file; tip: a link name, or None for the URDF's only leaf (the end of a serial chain).
-    ValueError names an unknown tip, a URDF without exactly one root, a tip that is ambiguous, or a joint of a
-    kind not in :data:`KINDS` on the way.
+    path: the URDF file; tip: a link name, or None for the URDF's only leaf (the end of a serial chain). A mimic
+    joint counts as a coordinate of its own, as in PyBullet without a gear constraint. ValueError names an
+    unknown tip, a URDF without exactly one root, a link with two parents, a tip that is ambiguous, or a joint
+    of a kind not in :data:`KINDS` on the way.
     """
     root = ET.parse(path).getroot()
     links = [link.get("name") for link in root.findall("link")]
@@ -99,17 +127,20 @@ def urdf_chain(path: str | Path, tip: str | None = None) -> list[Joint]:
         axis = element.find("axis")
         limit = element.find("limit")
         name = element.get("name", "")
-        joints[child.get("link")] = Joint(
+        child_link = child.get("link", "")
+        if child_link in joints:
+            raise ValueError(f"link {child_link!r} of {Path(path).name} is the child of two joints, "
+                             f"{joints[child_link].name!r} and {name!r}: a robot's links form a tree")
+        joints[child_link] = Joint(
             name=name,
             kind=element.get("type", ""),
             parent=parent.get("link", ""),
-            child=child.get("link", ""),
+            child=child_link,
             xyz=_numbers(origin.get("xyz") if origin is not None else None, (0.0, 0.0, 0.0), f"{name}'s xyz"),
             rpy=_numbers(origin.get("rpy") if origin is not None else None, (0.0, 0.0, 0.0), f"{name}'s rpy"),
-            axis=tuple(unit_axis(_numbers(axis.get("xyz") if axis is not None else None, (1.0, 0.0, 0.0),
-                                          f"{name}'s axis"), f"{name}'s axis")),
-            lower=float(limit.get("lower")) if limit is not None and limit.get("lower") is not None else None,
-            upper=float(limit.get("upper")) if limit is not None and limit.get("upper") is not None else None,
+            axis=_numbers(axis.get("xyz") if axis is not None else None, (1.0, 0.0, 0.0), f"{name}'s axis"),
+            lower=_limit(limit, "lower", name),
+            upper=_limit(limit, "upper", name),
         )
     roots = [link for link in links if link not in joints]
     if len(roots) != 1:
@@ -125,6 +156,8 @@ def urdf_chain(path: str | Path, tip: str | None = None) -> list[Joint]:
     chain = []
     link = tip
     while link in joints:
+        if len(chain) > len(joints):  # the tip lies on a loop of links, beside the tree from the root
+            raise ValueError(f"the joints of {Path(path).name} form a loop above {tip!r}")
         chain.append(joints[link])
         link = joints[link].parent
     chain.reverse()
@@ -162,13 +195,15 @@ def joint_transform(xyz: Sequence[float], rpy: Sequence[float], axis: Sequence[f
     """
     if kind not in KINDS:
         raise ValueError(f"kind = {kind!r} is not one of {KINDS}")
-    if not math.isfinite(q):
-        raise ValueError(f"q = {q!r}: a joint coordinate must be a finite number")
     transform = np.eye(4)
     transform[:3, :3] = rpy_matrix(rpy)
     transform[:3, 3] = np.asarray(xyz, dtype=float)
     if kind == "fixed":
         return transform
+    value = np.asarray(q, dtype=float)
+    if value.shape != () or not math.isfinite(value):
+        raise ValueError(f"q = {q!r}: a joint coordinate must be one finite number")
+    q = float(value)
     k = unit_axis(axis)
     motion = np.eye(4)
     if kind == "prismatic":
@@ -249,7 +284,8 @@ def position_jacobian(chain: Sequence[Joint], q: Sequence[float],
 
     point: where on the last link, in that link's frame (its origin by default). A revolute joint i that turns
     about the unit vector z_i through o_i (both in the world) moves p at z_i × (p − o_i) per rad; a prismatic
-    one moves it along z_i. ``robot.Robot.kinematics`` assembles the arm's Jacobian the same way.
+    one moves it along z_i. ``robot.Robot.kinematics`` assembles the arm's Jacobian the same way. The rows are
+    the world's x, y and z (PyBullet's ``calculateJacobian`` gives the base's; see the module's docstring).
     """
     frames = link_frames(chain, q, base_position, base_orientation)
     if frames.shape[0]:
