@@ -13,10 +13,12 @@ This module is tooling around the chapters, not part of any chapter's derivation
 from __future__ import annotations
 
 import html
+import math
 import os
 import shutil
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -75,11 +77,13 @@ def kernel_environment(test_mode: bool) -> dict[str, str]:
 
 @dataclass
 class ExecutedChapter:
-    """One executed chapter: its name, the executed notebook (nbformat node) and the error, if any."""
+    """One executed chapter: its name, the executed notebook (nbformat node), the error, if any, and how long it
+    took to execute (wall-clock seconds, kernel start included)."""
 
     name: str
     notebook: object
     error: str | None
+    seconds: float = math.nan
 
 
 def execute_chapter(path: Path, test_mode: bool = False, timeout: int = CELL_TIMEOUT) -> ExecutedChapter:
@@ -95,6 +99,7 @@ def execute_chapter(path: Path, test_mode: bool = False, timeout: int = CELL_TIM
 
     path = Path(path)
     notebook = nbformat.read(path, as_version=4)
+    start = time.perf_counter()
     # A kernel that still holds its folder (Windows) must not cost the whole book when the copy is removed.
     with tempfile.TemporaryDirectory(prefix=f"book-{path.stem}-", ignore_cleanup_errors=True) as tmp:
         workdir = Path(tmp) / path.parent.name
@@ -115,7 +120,7 @@ def execute_chapter(path: Path, test_mode: bool = False, timeout: int = CELL_TIM
             error = f"a cell ran longer than {timeout} s: {exc}"
         except DeadKernelError as exc:
             error = f"the kernel died (out of memory, or a crash in compiled code): {exc}"
-    return ExecutedChapter(path.stem, notebook, error)
+    return ExecutedChapter(path.stem, notebook, error, time.perf_counter() - start)
 
 
 def render_html(notebook) -> str:
@@ -194,6 +199,12 @@ def build(
     return chapters
 
 
+def _duration(seconds: float) -> str:
+    """'40 s' or '6 min 5 s': how long a chapter took, to the second."""
+    whole = round(seconds)
+    return f"{whole} s" if whole < 60 else f"{whole // 60} min {whole % 60} s"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m handover_tutorial.book OUTDIR [--chapters ...] [--test-mode] [--workers N]
     [--no-html] [--notebooks DIR]``."""
@@ -218,7 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     failed = [chapter for chapter in chapters if chapter.error is not None]
     for chapter in chapters:
-        print(f"{chapter.name}: {'ok' if chapter.error is None else 'FAILED'}")
+        print(f"{chapter.name}: {'ok' if chapter.error is None else 'FAILED'} ({_duration(chapter.seconds)})")
     for chapter in failed:
         print(f"\n{chapter.name} failed:\n{chapter.error}", file=sys.stderr)
     return 1 if failed else 0

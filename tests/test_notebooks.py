@@ -244,7 +244,9 @@ def test_a_chapter_whose_kernel_dies_is_marked_failed_and_the_others_are_written
                        root / name / f"{name}.ipynb")
     # In a process of its own, as the book runs (the kernel client leaves its event loop to the process's end).
     script = (f"from handover_tutorial.book import build\n"
-              f"for c in build({str(tmp_path / 'book')!r}, root={str(root)!r}, html_pages=False):\n"
+              f"chapters = build({str(tmp_path / 'book')!r}, root={str(root)!r}, html_pages=False)\n"
+              f"assert all(0 < c.seconds < 300 for c in chapters), [c.seconds for c in chapters]\n"
+              f"for c in chapters:\n"
               f"    print(c.name, c.error)\n")
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
