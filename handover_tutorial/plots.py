@@ -1,10 +1,11 @@
 """The figures of the experiment, which ``make run`` writes and the chapters show. Each function draws on axes it
-is given (or makes them), so chapters, the command line and headless tests (Agg) share one implementation; all
-but :func:`plot_live_curve` (which redraws the axes it is given) return the figure.
+is given (or makes them), so chapters, the command line and headless tests (Agg) share one implementation; the
+drawing functions return the figure, but :func:`plot_live_curve`, which redraws the axes it is given.
 
-Chapter 4 uses :func:`handover_forces`; chapter 9 :func:`plot_live_curve`; chapter 8 and
-``python -m handover_tutorial learn`` use :func:`learning_curve`, :func:`policy_parameters`,
-:func:`gp_length_scales` and :func:`save_experiment_figures`. The chapters draw their one-off explorations
+Chapter 4 uses :func:`handover_forces`; chapter 9 :func:`plot_live_curve`; chapter 8 :func:`learning_curve`,
+:func:`policy_parameters`, :func:`gp_length_scales`, :func:`handover_forces` and :func:`confidence_band` (its
+exercise is checked against it); ``python -m handover_tutorial learn`` writes all four figures with
+:func:`save_experiment_figures`. The chapters draw their one-off explorations
 (a spring's step response, a sweep of one parameter) in their own cells, where the student can change them.
 """
 

@@ -1,4 +1,5 @@
-"""What a replay of an episode may be, and its animated GIF (chapters 4 and 9), without PyBullet.
+"""What a replay of an episode may be (chapters 4 and 9), and its animated GIF (chapter 9's panel,
+``episode --gif``), without PyBullet.
 
 :func:`handover_tutorial.sim.render.render_frames` draws the frames; the rating panel of chapter 9 and
 ``python -m handover_tutorial episode --gif`` show them as a GIF made here. The limits live in one place, so

@@ -2,7 +2,8 @@
 
 A check looks the student's function up (passed in directly, or by name from the notebook's namespace),
 calls it with inputs of its own (random but seeded, so a student cannot tune to the notebook's numbers),
-compares the answer to the package's implementation and raises :class:`AssertionError` with a message a
+compares the answer to the package's implementation or to PyBullet's (or, for random draws, tests their
+distribution) and raises :class:`AssertionError` with a message a
 student can act on. These helpers do the looking up, the seeding, the calling and the comparing, so that
 each chapter's checks (``chNN.py``) read as "what is compared to what".
 """

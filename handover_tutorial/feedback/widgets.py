@@ -7,7 +7,7 @@ ten rating buttons (1 worst ... 10 best), three buttons comparing it with the pr
 "about the same"; disabled and hidden when there is no previous episode) and "skip".
 
 Nothing here runs a simulator: the panel displays an :class:`EpisodeView` it is given and hands every answer to a
-callback, which returns the next view. :func:`rate` is the same answer without a browser: tests and graders call it
+callback, which returns the next view. :func:`rate` is the same answer without a browser: tests call it
 directly, and the panel's buttons call it too, so the two can never disagree.
 
 For a student without a mouse or with a screen reader: every answer can be given from the keyboard, and after a

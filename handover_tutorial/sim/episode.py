@@ -10,7 +10,8 @@ period:
    finger command; the finger drive presses the bottle accordingly;
 3. the tracker sees the person's hand at 30 Hz, the trajectory generator (d_min, d_max from ω) moves the
    impedance reference, and the impedance law (stiffnesses from ω) gives the arm's torques; once the wrist
-   feels about the bottle's weight (``CONTACT_STOP``) the reference brakes and stays, so the person's pull
+   feels 20 N (``CONTACT_STOP``, more than the bottle's 15.1 N: the person has taken it and pulls) the
+   reference brakes and stays, so the person's pull
    loads the arm's springs instead of dragging the reference along;
 4. the person's arm, hand and grip act (:class:`~handover_tutorial.sim.human.Human`), and the world steps.
 
@@ -71,8 +72,8 @@ UNSTABLE_CHECK = 5  # control periods between checks (25 ms: a blow-up is caught
 #: The trajectory generator (and the 30 Hz tracker behind it) is updated every this many control periods
 #: (100 Hz, still three updates per camera frame).
 GENERATOR_EVERY = 2
-#: Once the wrist feels this much interaction force (N, about the bottle's weight: the person has taken it and
-#: pulls), the trajectory generator stops following: the reference brakes and stays, and the arm holds the
+#: Once the wrist feels this much interaction force (N, more than the bottle's 15.1 N weight: the person has
+#: taken it and pulls), the trajectory generator stops following: the reference brakes and stays, and the arm holds the
 #: handover point with its impedance. Extrapolating on would drag the reference along with the person's pull,
 #: so the pull would load the arm's springs slowly and the fingers would open late (mid-speed handovers of
 #: about 1 s instead of the real 0.4-0.6 s).
@@ -108,7 +109,8 @@ def run_episode(
     contact_stop: the wrist force in N at which the reference stops following the person (None: the
         generator extrapolates on for its full horizon, dragged along by the pull).
     firm_grasp: the person wraps the bottle once their hand has closed (see :mod:`.human`); False: they only
-        pinch it between thumb and fingers, about which it can pivot and tip out (chapter 4's drop).
+        pinch it between thumb and fingers, about which it can pivot and tip out (the drop of
+        ``sim.fidelity.FAILURES["drop"]``).
     Returns an :class:`~handover_tutorial.sim.record.Episode` with all time series (T samples at 200 Hz, time
     0 when the person starts walking, after a 0.2 s settling of the static hold) and its metrics, computed on
     the record up to the release. ``extra`` holds: ``release_time``, ``contact_time`` (the person's palm

@@ -109,8 +109,9 @@ class Person:
     arm_stiffness: float  # N/m
 
     def __post_init__(self):
-        # A person of one's own making (chapter 4) is checked as the draw's ranges describe people: an offset may
-        # take either sign, the start may be at once; the grip takes time to build, with a force, on an arm.
+        # A person of one's own making (run_episode(..., person=...)) is checked as the draw's ranges describe
+        # people: an offset may take either sign, the start may be at once; the grip takes time to build, with a
+        # force, on an arm.
         for name in ("height_offset", "lateral_offset", "start_delay", "close_time", "grip_force", "arm_stiffness"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating) \
