@@ -139,15 +139,6 @@ def pybullet_kinematics(urdf: Path | str, q: np.ndarray, base_position: np.ndarr
 # --- exercise 1 -----------------------------------------------------------------------------------------------
 
 
-def _rotation(axis: str, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    if axis == "x":
-        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-    if axis == "y":
-        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _pose(rotation: np.ndarray, translation) -> np.ndarray:
     pose = np.eye(4)
     pose[:3, :3] = rotation
@@ -161,7 +152,9 @@ def _transform_mistakes(xyz, rpy, axis, q) -> dict[str, np.ndarray]:
     origin = kinematics.rpy_matrix(rpy)
     turn = kinematics.axis_angle_matrix(axis, q)
     xyz = np.asarray(xyz, dtype=float)
-    reversed_rpy = _rotation("x", roll) @ _rotation("y", pitch) @ _rotation("z", yaw)
+    x, y, z = np.eye(3)
+    reversed_rpy = (kinematics.axis_angle_matrix(x, roll) @ kinematics.axis_angle_matrix(y, pitch)
+                    @ kinematics.axis_angle_matrix(z, yaw))
     return {
         "the rpy rotations are multiplied in the wrong order. URDF's rpy turns about the parent's fixed axes, "
         "roll about x first, then pitch about y, then yaw about z: R = Rz(yaw) · Ry(pitch) · Rx(roll)":
@@ -180,7 +173,7 @@ def _transform_mistakes(xyz, rpy, axis, q) -> dict[str, np.ndarray]:
             _pose(origin @ turn.T, xyz),
         "the joint turns about the z axis whatever its axis. Turn about the unit vector `axis` (Rodrigues' "
         "formula, R = I + sin q K + (1 − cos q) K², K the cross-product matrix of the axis)":
-            _pose(origin @ _rotation("z", q), xyz),
+            _pose(origin @ kinematics.axis_angle_matrix(z, q), xyz),
     }
 
 
@@ -217,17 +210,13 @@ def check_joint_transform(student: Callable | None = None, seed: int | None = No
 # --- exercise 2 -----------------------------------------------------------------------------------------------
 
 
-def _package_joint_transform(xyz, rpy, axis, q):
-    """Exercise 1's answer from the package."""
-    return kinematics.joint_transform(xyz, rpy, axis, q)
-
-
 def check_forward_kinematics(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``forward_kinematics(joints, q, base_position) -> (4, 4)``: the world pose of the last link's frame
     of a serial chain of revolute joints (``kinematics.Joint``) at angles q, the root link at base_position."""
     student = lookup(student, "forward_kinematics")
-    # The student's forward kinematics calls joint_transform by name: the package's stands in for exercise 1's.
-    with in_place_of(student, "joint_transform", _package_joint_transform):
+    # The student's forward kinematics calls joint_transform by name: the package's (a revolute joint unless told
+    # otherwise) stands in for exercise 1's.
+    with in_place_of(student, "joint_transform", kinematics.joint_transform):
         _check_forward_kinematics(student, seed)
     passed("forward_kinematics matches PyBullet on 5 arms: the iiwa at 3 postures and 2 random arms")
 
@@ -238,7 +227,7 @@ def _check_forward_kinematics(student: Callable, seed: int | None) -> None:
     for label, urdf, chain, q, base in cases:
         reported, _ = pybullet_kinematics(urdf, q, base)
         expected = kinematics.forward_kinematics(chain, q, base)
-        if not np.allclose(expected, reported, rtol=0, atol=_PYBULLET_TOLERANCE):  # pragma: no cover
+        if not np.allclose(expected, reported, rtol=0, atol=_PYBULLET_TOLERANCE):
             raise RuntimeError(f"{label}: the package's forward kinematics and PyBullet's disagree")
         result = call_student(student, list(chain), q, base, what="forward_kinematics")
         pose = assert_shape(result, (4, 4), f"{label}: the pose of the last link")
@@ -287,7 +276,7 @@ def check_position_jacobian(student: Callable | None = None, seed: int | None = 
     for label, urdf, chain, q, base in cases:
         _, expected = pybullet_kinematics(urdf, q, base)
         if not np.allclose(kinematics.position_jacobian(chain, q, base), expected, rtol=0,
-                           atol=_TOLERANCE):  # pragma: no cover
+                           atol=_TOLERANCE):
             raise RuntimeError(f"{label}: the package's Jacobian and PyBullet's disagree")
         n = len(chain)
         result = call_student(student, list(chain), q, base, what="position_jacobian")
