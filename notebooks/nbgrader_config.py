@@ -23,8 +23,9 @@ c.CourseDirectory.course_id = "handover_tutorial"
 c.CourseDirectory.notebook_id = "[0-9][0-9]_*"
 
 # The chapters write figures and logs next to themselves while they run; those are not part of a release.
+# (.handover_tutorial.lock is the lock that chapter 8's run of the experiment holds on its folder.)
 c.CourseDirectory.ignore = [".ipynb_checkpoints", "*.pyc", "__pycache__", "*.jsonl", "*.png", "trial_seed*.json",
-                            "*.part", "*.running", "initial_evaluation.json"]
+                            "*.part", "*.running", "initial_evaluation.json", ".handover_tutorial.lock"]
 
 # A chapter that runs simulations can take a while per cell with the real settings.
 c.ExecutePreprocessor.timeout = 1800

@@ -203,6 +203,8 @@ JACOBIAN_MISTAKES = {
                                             "Denavit–Hartenberg"),
     "parent's origin": (lambda joints, q, base: _columns(joints, q, base, lambda j, f, parent, p: np.cross(
         f[:3, :3] @ j.axis, p - parent[:3, 3])), "through its parent link's origin"),
+    "axis not turned": (lambda joints, q, base: _columns(joints, q, base, lambda j, f, parent, p: np.cross(
+        np.asarray(j.axis), p - f[:3, 3])), "taken as it is, as if it were given in the world frame"),
     "transposed": (lambda joints, q, base: position_jacobian(joints, q, base).T, "one row per coordinate"),
     "with the rotation's rows": (lambda joints, q, base: np.vstack([
         position_jacobian(joints, q, base), np.zeros((3, len(joints)))]), "Only the position's rows"),
@@ -226,3 +228,27 @@ def test_the_checks_give_the_same_verdict_on_every_run():
             ch01.check_forward_kinematics(in_degrees)
         messages.append(str(caught.value))
     assert messages[0] == messages[1]
+
+
+def test_a_jacobian_built_on_a_wrong_forward_kinematics_gets_the_packages_in_its_place():
+    # Exercise 2 wrong (each transform multiplied from the left), exercise 3 by central differences of it: while
+    # exercise 3's check runs, the package's forward_kinematics stands in, so the Jacobian passes; afterwards the
+    # notebook's own function is back.
+    namespace = {"np": np, "kinematics": kinematics}
+    exec(
+        "def forward_kinematics(joints, q, base_position):\n"
+        "    pose = np.eye(4)\n"
+        "    pose[:3, 3] = base_position\n"
+        "    for joint, angle in zip(joints, q):\n"
+        "        pose = kinematics.joint_transform(joint.xyz, joint.rpy, joint.axis, angle) @ pose\n"
+        "    return pose\n"
+        "def position_jacobian(joints, q, base_position):\n"
+        "    return kinematics.jacobian_by_differences(\n"
+        "        lambda x: forward_kinematics(joints, x, base_position)[:3, 3], q)\n",
+        namespace,
+    )
+    own = namespace["forward_kinematics"]
+    with pytest.raises(AssertionError, match="multiplies the pose from the left"):
+        ch01.check_forward_kinematics(own)
+    ch01.check_position_jacobian(namespace["position_jacobian"])
+    assert namespace["forward_kinematics"] is own

@@ -89,6 +89,7 @@ def test_a_reading_of_every_bin_with_or_without_samples_is_caught():
     ("per_reading", "per reading, in N"),
     ("signed", "when |F| only falls, it is 0"),
     ("zero", "return NaN"),
+    ("vector_change", "the largest |ΔF| / Δt"),
 ])
 def test_the_usual_mistakes_of_the_peak_force_rate_are_named(mistake, fragment):
     def wrong(bin_times, bin_forces):
@@ -96,6 +97,8 @@ def test_the_usual_mistakes_of_the_peak_force_rate_are_named(mistake, fragment):
             return 0.0 if mistake == "zero" else math.nan
         if mistake == "component":
             return float(np.max(np.diff(bin_forces, axis=0) / np.diff(bin_times)[:, None]))
+        if mistake == "vector_change":
+            return float(np.max(np.linalg.norm(np.diff(bin_forces, axis=0), axis=1) / np.diff(bin_times)))
         rises = np.diff(np.linalg.norm(bin_forces, axis=1))
         if mistake == "per_reading":
             return max(0.0, float(rises.max()))

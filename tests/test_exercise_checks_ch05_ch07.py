@@ -25,6 +25,14 @@ def test_ch05_accepts_a_correct_answer():
     ch05.check_implied_preferences(implied_preferences, n_cases=6)
 
 
+def test_ch05_names_repeats_that_were_dropped():
+    def without_repeats(ratings, min_gap):
+        return sorted(set(implied_preferences(ratings, min_gap)))
+
+    with pytest.raises(AssertionError, match=r"a pair that comes twice.*some fewer times than expected"):
+        ch05.check_implied_preferences(without_repeats)
+
+
 def test_ch05_rejects_an_off_by_one_gap():
     def strict(ratings, min_gap):
         return [p for p in implied_preferences(ratings, min_gap + 1)]
@@ -148,6 +156,40 @@ def test_ch06_rejects_a_step_without_the_prior_mean():
         ch06.check_newton_step(forgets_mean)
 
 
+def test_ch06_names_a_gradient_that_drops_repeated_indices():
+    def fancy_index(f, preferences, sigma_p):
+        s = np.sqrt(2.0) * sigma_p
+        b, w = preferences[:, 0], preferences[:, 1]
+        z = (f[b] - f[w]) / s
+        ratio = np.exp(norm.logpdf(z) - log_ndtr(z))
+        grad = np.zeros_like(f)
+        grad[b] += -ratio / s  # a repeated index adds one preference only
+        grad[w] += ratio / s
+        hess = np.zeros((len(f), len(f)))
+        c = ratio * (ratio + z) / s**2
+        np.add.at(hess, (b, b), c)
+        np.add.at(hess, (w, w), c)
+        np.add.at(hess, (b, w), -c)
+        np.add.at(hess, (w, b), -c)
+        return grad, hess
+
+    with pytest.raises(AssertionError, match=r"only items that take part in several preferences are off"):
+        ch06.check_probit_grad_hess(fancy_index)
+
+
+def test_ch07_names_a_ridge_added_to_the_corrected_covariance():
+    def with_np_cov(contexts, omegas, weights, ridge):
+        d_s = contexts.shape[1]
+        cov = np.cov(np.hstack([contexts, omegas]).T, aweights=weights)
+        A = np.linalg.solve(cov[:d_s, :d_s] + ridge * np.eye(d_s), cov[d_s:, :d_s].T).T
+        a = weights @ omegas - A @ (weights @ contexts)
+        r = omegas - a - contexts @ A.T
+        return a, A, (r * weights[:, None]).T @ r / (1.0 - weights @ weights)
+
+    with pytest.raises(AssertionError, match=r"ridge=0.05\): the gain A.*without the 1/\(1 − Σ p²\) correction"):
+        ch07.check_weighted_ml(with_np_cov)
+
+
 def test_ch06_counts_both_ratings_of_an_episode_rated_twice():
     def fancy_index(K, f, preferences, ratings, sigma_p, sigma_r, mean):
         grad, W = probit_grad_hess(f, preferences, sigma_p)
@@ -265,7 +307,7 @@ def test_ch07_rejects_a_ridge_on_the_offset():
         r = omegas - X @ coef
         return coef[0], coef[1:].T, (weights[:, None] * r).T @ r / (1.0 - weights @ weights)
 
-    with pytest.raises(AssertionError, match="the offset a"):
+    with pytest.raises(AssertionError, match="your ridge shrinks the offset a too"):
         ch07.check_weighted_ml(shrinks_offset)
 
 

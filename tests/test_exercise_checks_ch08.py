@@ -159,12 +159,20 @@ def test_the_band_passes_a_right_answer():
     ("normal", "as with the normal quantile"),
     ("ddof0", "as with the standard deviation with ddof=0"),
     ("no_sqrt", "as with no division by √m"),
+    ("1.96", "as with the normal quantile rounded to 1.96"),
+    ("dof_m", "as with m = 5 degrees of freedom instead of m − 1"),
+    ("one_sided", "as with the 0.95 quantile instead of the 0.975 one"),
 ])
 def test_the_band_names_the_usual_mistakes(mistake, fragment):
     def wrong(curves, level=0.95):
         curves = np.asarray(curves, dtype=float)
         m = curves.shape[0]
-        quantile = stats.norm.ppf(0.5 + level / 2) if mistake == "normal" else stats.t.ppf(0.5 + level / 2, m - 1)
+        quantile = {
+            "normal": stats.norm.ppf(0.5 + level / 2),
+            "1.96": 1.96,
+            "dof_m": stats.t.ppf(0.5 + level / 2, m),
+            "one_sided": stats.t.ppf(level, m - 1),
+        }.get(mistake, stats.t.ppf(0.5 + level / 2, m - 1))
         std = curves.std(axis=0, ddof=0 if mistake == "ddof0" else 1)
         half = quantile * std / (1.0 if mistake == "no_sqrt" else np.sqrt(m))
         return curves.mean(axis=0), curves.mean(axis=0) - half, curves.mean(axis=0) + half

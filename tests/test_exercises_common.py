@@ -154,3 +154,140 @@ def test_passed_prints_to_stdout(capsys):
     common.passed("well done")
     out, err = capsys.readouterr()
     assert out == "OK: well done\n" and err == ""
+
+
+# --- nothing a check does reaches stderr, where nbgrader would zero the graded cell --------------------------
+
+
+@common.check
+def _decorated_check_square(student=None):
+    function = common.lookup(student, "square")
+    common.assert_close(common.call_student(function, 3.0), 9.0, what="square(3)")
+    common.passed("square squares")
+
+
+def test_a_decorated_check_still_finds_the_function_in_the_callers_namespace(capsys):
+    _decorated_check_square()
+    assert "OK: square squares" in capsys.readouterr().out
+
+
+def test_comparing_inf_with_inf_inside_a_check_writes_nothing_on_stderr(capsys):
+    @common.check
+    def compare():
+        common.assert_close(np.array([np.inf, 1.0]), np.array([np.inf, 1.0]))
+
+    compare()
+    assert capsys.readouterr().err == ""
+
+
+def test_what_a_students_function_prints_on_stderr_goes_to_stdout(capsys):
+    import sys
+
+    def noisy(x):
+        print("debugging", x, file=sys.stderr)
+        return x * x
+
+    @common.check
+    def run():
+        return common.call_student(noisy, 2.0)
+
+    assert run() == 4.0
+    out, err = capsys.readouterr()
+    assert "debugging 2.0" in out and err == ""
+
+
+def test_a_students_numpy_warnings_are_still_noted_inside_a_check(capsys):
+    def logs(x):
+        return np.log(np.asarray(x))
+
+    common.check(lambda: common.call_student(logs, 0.0, what="logs"))()
+    out, err = capsys.readouterr()
+    assert "note: logs warned: RuntimeWarning: divide by zero" in out and err == ""
+
+
+def test_a_complex_answer_is_read_as_real_only_when_its_imaginary_part_is_rounding(capsys):
+    value = common.as_floats(np.array([2.0 + 1e-9j, 1.0]), "D")
+    assert value.dtype == float and value.tolist() == [2.0, 1.0]
+    assert "D is complex" in capsys.readouterr().out
+    with pytest.raises(AssertionError, match="D: is complex, with imaginary parts up to 0.5"):
+        common.as_floats(np.array([2.0 + 0.5j]), "D")
+    with pytest.raises(AssertionError, match="is complex"):
+        common.assert_close(np.array([1.0 + 0.1j]), np.array([1.0]), what="x")
+
+
+# --- an answer that calls the package's own function is refused ----------------------------------------------
+
+
+def _reference(x):
+    return x * x
+
+
+def test_the_package_answer_is_found_however_a_one_line_answer_reaches_it():
+    import functools
+
+    answers = (np.linalg.norm,)
+    from numpy.linalg import norm as renamed
+
+    def by_attribute(x):
+        return np.linalg.norm(x)
+
+    def by_renamed_global(x):
+        return renamed(x)
+
+    def by_local_import(x):
+        from numpy.linalg import norm
+
+        return norm(x)
+
+    def helper(x):
+        return np.linalg.norm(x)
+
+    def through_a_helper(x):
+        return helper(x)
+
+    def nested(x):
+        return (lambda y: np.linalg.norm(y))(x)
+
+    for function in (np.linalg.norm, functools.partial(np.linalg.norm, ord=2), by_attribute, by_renamed_global,
+                     by_local_import, nested):
+        assert common.package_answer_used(function, answers) == "numpy.linalg.norm", function
+    # A helper found through the globals of its notebook: here, this module, where `helper` is not defined.
+    globals()["helper"] = helper
+    try:
+        assert common.package_answer_used(through_a_helper, answers) == "numpy.linalg.norm"
+    finally:
+        del globals()["helper"]
+
+
+def test_an_answer_of_ones_own_is_not_refused():
+    def own(x):
+        return float(np.sqrt(np.sum(np.asarray(x) ** 2)))
+
+    assert common.package_answer_used(own, (np.linalg.norm,)) is None
+    assert common.package_answer_used(own, ()) is None
+    assert common.lookup(own, "norm", (np.linalg.norm,)) is own
+    with pytest.raises(AssertionError, match=r"`norm` is or calls the package's own `numpy.linalg.norm`"):
+        common.lookup(np.linalg.norm, "norm", (np.linalg.norm,))
+
+
+def test_a_function_of_another_library_spelled_like_the_answer_is_not_refused():
+    # scipy.signal.resample is not the package's metrics.resample; `from scipy.signal import resample` neither.
+    import scipy.signal
+
+    from handover_tutorial.sim import metrics
+
+    def by_scipy(time, values):
+        return scipy.signal.resample(values, 10)
+
+    def imported_from_scipy(time, values):
+        from scipy.signal import resample
+
+        return resample(values, 10)
+
+    def by_the_package(time, values):
+        return metrics.resample(time, values)
+
+    answers = (metrics.resample,)
+    assert common.package_answer_used(by_scipy, answers) is None
+    assert common.package_answer_used(imported_from_scipy, answers) is None
+    assert common.package_answer_used(by_the_package, answers) == "sim.metrics.resample"

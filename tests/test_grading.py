@@ -235,3 +235,22 @@ def test_released_version_scores_zero_and_its_setup_runs(name, graded):
         and any(output.get("output_type") == "error" for output in cell.get("outputs", []))
     ]
     assert not crashed, f"{name}: cells outside the exercises crashed without the solutions: {crashed}"
+
+
+def test_the_release_leaves_out_what_running_a_chapter_writes_next_to_it():
+    """Files that chapter 8's experiment (and chapter 9's log) write into a chapter's folder are not copied into
+    the student release, whichever of them an instructor's run left behind."""
+    import fnmatch
+    import types
+
+    from handover_tutorial import experiment, files
+
+    config = types.SimpleNamespace(CourseDirectory=types.SimpleNamespace(), ExecutePreprocessor=types.SimpleNamespace())
+    config_file = ROOT / "notebooks" / "nbgrader_config.py"
+    exec(compile(config_file.read_text(encoding="utf-8"), str(config_file), "exec"),  # noqa: S102 - our own file
+         {"get_config": lambda: config, "__file__": str(config_file)})
+    written = [files.LOCK_FILE, experiment.TRIAL_FILE.format(seed=3), experiment.FEEDBACK_FILE.format(seed=3),
+               experiment.FEEDBACK_FILE.format(seed=3) + experiment.RUNNING_SUFFIX, experiment.INITIAL_EVALUATION_FILE,
+               "feedback_log_mine.jsonl", "learning_curve.png"]
+    for name in written:
+        assert any(fnmatch.fnmatch(name, pattern) for pattern in config.CourseDirectory.ignore), name

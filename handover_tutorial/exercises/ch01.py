@@ -20,6 +20,7 @@ from handover_tutorial.exercises.common import (
     assert_close,
     assert_shape,
     call_student,
+    check,
     check_rng,
     in_place_of,
     lookup,
@@ -34,6 +35,13 @@ _TOLERANCE = 1e-6
 #: How far PyBullet's link poses may be from the URDF's exact numbers. ``getLinkState`` gives them to within a
 #: few 1e-7 (at most 3.5e-7 over the checks' arms with 30 seeds); its ``calculateJacobian`` to within 1e-15.
 _PYBULLET_TOLERANCE = 1e-5
+#: The package's functions that do an exercise's whole job: a student's function that calls one is refused.
+_ANSWERS = {
+    "joint_transform": (kinematics.joint_transform, kinematics.link_frames, kinematics.forward_kinematics),
+    "forward_kinematics": (kinematics.forward_kinematics, kinematics.link_frames),
+    # (kinematics.jacobian_by_differences is a tool like scipy's: it differentiates the function it is given.)
+    "position_jacobian": (kinematics.position_jacobian,),
+}
 
 
 def _unit(rng: np.random.Generator) -> tuple[float, float, float]:
@@ -177,10 +185,11 @@ def _transform_mistakes(xyz, rpy, axis, q) -> dict[str, np.ndarray]:
     }
 
 
+@check
 def check_joint_transform(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``joint_transform(xyz, rpy, axis, q) -> (4, 4)``: the child link's frame in the parent link's
     frame for a revolute joint with origin (xyz, rpy), unit axis ``axis`` (in the child frame) at angle q."""
-    student = lookup(student, "joint_transform")
+    student = lookup(student, "joint_transform", _ANSWERS["joint_transform"])
     rng = check_rng(seed, 100)
     _, iiwa = _iiwa()
     # Joints drawn at random first: in them every mistake below gives its own transform.
@@ -210,10 +219,11 @@ def check_joint_transform(student: Callable | None = None, seed: int | None = No
 # --- exercise 2 -----------------------------------------------------------------------------------------------
 
 
+@check
 def check_forward_kinematics(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``forward_kinematics(joints, q, base_position) -> (4, 4)``: the world pose of the last link's frame
     of a serial chain of revolute joints (``kinematics.Joint``) at angles q, the root link at base_position."""
-    student = lookup(student, "forward_kinematics")
+    student = lookup(student, "forward_kinematics", _ANSWERS["forward_kinematics"])
     # The student's forward kinematics calls joint_transform by name: the package's (a revolute joint unless told
     # otherwise) stands in for exercise 1's.
     with in_place_of(student, "joint_transform", kinematics.joint_transform):
@@ -268,10 +278,20 @@ def _check_forward_kinematics(student: Callable, seed: int | None) -> None:
 # --- exercise 3 -----------------------------------------------------------------------------------------------
 
 
+@check
 def check_position_jacobian(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``position_jacobian(joints, q, base_position) -> (3, n)``: how fast the last link's frame origin
     moves in the world per rad of each joint, against PyBullet's ``calculateJacobian``."""
-    student = lookup(student, "position_jacobian")
+    student = lookup(student, "position_jacobian", _ANSWERS["position_jacobian"])
+    # A Jacobian built on the student's exercises 1 and 2 (by differences of forward_kinematics, say) gets the
+    # package's in their place, as exercise 2's check does with exercise 1.
+    with (in_place_of(student, "joint_transform", kinematics.joint_transform),
+          in_place_of(student, "forward_kinematics", kinematics.forward_kinematics)):
+        n_cases = _check_position_jacobian(student, seed)
+    passed(f"position_jacobian matches PyBullet's calculateJacobian on {n_cases} arms")
+
+
+def _check_position_jacobian(student: Callable, seed: int | None) -> int:
     cases = _cases(seed, 120)
     for label, urdf, chain, q, base in cases:
         _, expected = pybullet_kinematics(urdf, q, base)
@@ -310,6 +330,10 @@ def check_position_jacobian(student: Callable | None = None, seed: int | None = 
             "link_frames[i]: z_i = R_i · axis_i through its origin o_i":
                 np.column_stack([np.cross(parent[:3, :3] @ np.asarray(joint.axis), p - parent[:3, 3])
                                  for joint, parent in zip(chain, parents, strict=True)]),
+            "each joint's `axis` is taken as it is, as if it were given in the world frame. It is given in the "
+            "joint's own frame: turn it into the world, z_i = R_i · axis_i (R_i the rotation of link_frames[i])":
+                np.column_stack([np.cross(np.asarray(joint.axis, dtype=float), p - o)
+                                 for joint, o in zip(chain, origins, strict=True)]),
             "each joint's axis is taken through its parent link's origin. It passes through the joint's own "
             "frame origin o_i, where the joint's <origin> puts it":
                 np.column_stack([np.cross(z, p - parent[:3, 3]) for z, parent in zip(axes, parents, strict=True)]),
@@ -318,4 +342,4 @@ def check_position_jacobian(student: Callable | None = None, seed: int | None = 
             if np.allclose(jacobian, wrong, rtol=0, atol=_TOLERANCE):
                 raise AssertionError(f"{label}: {mistake}")
         assert_close(jacobian, expected, rtol=0, atol=_TOLERANCE, what=f"{label}: the Jacobian (m/rad)")
-    passed(f"position_jacobian matches PyBullet's calculateJacobian on {len(cases)} arms")
+    return len(cases)

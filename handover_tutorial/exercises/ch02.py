@@ -12,7 +12,15 @@ from collections.abc import Callable
 
 import numpy as np
 
-from handover_tutorial.exercises.common import assert_close, assert_shape, call_student, check_rng, lookup, passed
+from handover_tutorial.exercises.common import (
+    assert_close,
+    assert_shape,
+    call_student,
+    check,
+    check_rng,
+    lookup,
+    passed,
+)
 from handover_tutorial.params import LOWER, NAMES, UPPER
 from handover_tutorial.sim import impedance
 
@@ -47,6 +55,7 @@ def _random_task_inertia(rng: np.random.Generator) -> np.ndarray:
     return impedance.task_inertia(jacobian, mass_matrix)
 
 
+@check
 def check_impedance_wrench(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
     """Check ``impedance_wrench(error, error_rate, stiffness, damping) -> F`` (6,).
 
@@ -56,7 +65,7 @@ def check_impedance_wrench(student: Callable | None = None, seed: int | None = N
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "impedance_wrench")
+    student = lookup(student, "impedance_wrench", (impedance.impedance_wrench,))
 
     # The spring alone: 1 cm behind the reference along one axis, at rest -> F = P Δx pulls towards it.
     stiffness = impedance.stiffness_matrix([275.0, 450.0, 275.0], 2.75)
@@ -122,8 +131,9 @@ def _compare_damping(student: Callable, stiffness: np.ndarray, inertia: np.ndarr
     if float(np.max(np.abs(residual))) > 1e-6 * scale:
         diagonal = np.diag(2.0 * np.sqrt(np.diag(stiffness) * np.diag(inertia)))
         hint = (
-            " You used 2 sqrt(p_i λ_i) per axis; that is only right when Λ is diagonal -- with a full Λ the axes "
-            "are coupled and the modes are the generalised eigenvectors of (P, Λ)."
+            " Your D is 2 sqrt(p_i λ_i) on each axis and 0 off the diagonal (what an elementwise square root of "
+            "P times Λ gives too, where P is diagonal); that is only right when Λ is diagonal -- with a full Λ the "
+            "axes are coupled and the modes are the generalised eigenvectors of (P, Λ)."
             if np.allclose(damping, diagonal, rtol=1e-8, atol=1e-10) else ""
         )
         raise AssertionError(
@@ -136,12 +146,13 @@ def _compare_damping(student: Callable, stiffness: np.ndarray, inertia: np.ndarr
     assert_close(damping, expected, rtol=1e-6, atol=atol, what=f"{label}: D in N s/m, Nm s/rad")
 
 
+@check
 def check_critical_damping_diagonal(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``critical_damping(stiffness, inertia) -> D`` when P and Λ are both diagonal: D = 2 sqrt(P Λ).
 
     Also checks the 1-D case (1, 1) matrices: a 2 kg mass on a 200 N/m spring needs d = 2 sqrt(400) = 40 N s/m.
     """
-    student = lookup(student, "critical_damping")
+    student = lookup(student, "critical_damping", (impedance.critical_damping,))
     _compare_damping(student, np.array([[200.0]]), np.array([[2.0]]), "a 2 kg mass on a 200 N/m spring")
     rng = check_rng(seed, 210)
     for case in range(3):
@@ -151,6 +162,7 @@ def check_critical_damping_diagonal(student: Callable | None = None, seed: int |
     passed("critical_damping is right for diagonal stiffness and inertia")
 
 
+@check
 def check_critical_damping(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
     """Check ``critical_damping(stiffness, inertia) -> D`` for a full task-space inertia Λ (6, 6) of an arm.
 
@@ -159,7 +171,7 @@ def check_critical_damping(student: Callable | None = None, seed: int | None = N
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "critical_damping")
+    student = lookup(student, "critical_damping", (impedance.critical_damping,))
     for case in range(n_cases):
         rng = check_rng(seed, 220 + case)
         stiffness = _random_stiffness(rng, rotated=bool(case % 2))

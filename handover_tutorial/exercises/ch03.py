@@ -13,13 +13,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from handover_tutorial.exercises.common import assert_close, call_student, check_rng, lookup, passed, unpack
+from handover_tutorial.exercises.common import assert_close, call_student, check, check_rng, lookup, passed, unpack
 from handover_tutorial.params import parameter
 from handover_tutorial.sim import grip
 
 _SLOPE = parameter("finger_slope")
 
 
+@check
 def check_finger_position(student: Callable | None = None, seed: int | None = None, n_cases: int = 5) -> None:
     """Check ``finger_position(load, slope, f_min) -> counts``: f_min + m F_l saturated to [0, 255].
 
@@ -28,7 +29,7 @@ def check_finger_position(student: Callable | None = None, seed: int | None = No
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "finger_position")
+    student = lookup(student, "finger_position", (grip.finger_position, grip.FingerLaw))
 
     # On the linear part: 150 counts plus 2 counts/N times 20 N.
     value = call_student(student, 20.0, 2.0, 150.0, what="finger_position")
@@ -56,8 +57,16 @@ def check_finger_position(student: Callable | None = None, seed: int | None = No
         loads = rng.uniform(-40.0, 40.0, size=int(rng.integers(5, 40)))
         value = call_student(student, loads, slope, f_min, what="finger_position")
         expected = grip.finger_position(loads, slope, f_min)
-        assert_close(value, expected, rtol=1e-6, atol=1e-9,
-                     what=f"case {case + 1} (m = {slope:.3f} counts/N, f_min = {f_min:.1f} counts, array of loads)")
+        what = f"case {case + 1} (m = {slope:.3f} counts/N, f_min = {f_min:.1f} counts, array of loads)"
+        try:
+            assert_close(value, expected, rtol=1e-6, atol=1e-9, what=what)
+        except AssertionError as error:
+            rounded = value is not None and np.shape(value) == expected.shape and np.allclose(
+                np.asarray(value, dtype=float), np.rint(expected), rtol=0, atol=1e-9)
+            if rounded:
+                raise AssertionError(f"{error}. Your commands are the right ones rounded to whole counts: return "
+                                     "them unrounded (the law's command is a real number)") from None
+            raise
         scalar = float(loads[0])
         assert_close(call_student(student, scalar, slope, f_min, what="finger_position"),
                      grip.finger_position(scalar, slope, f_min), rtol=1e-6, atol=1e-9,
@@ -76,6 +85,14 @@ def _is_plus_infinity(value) -> bool:
     return array.size == 1 and bool(np.isposinf(array.reshape(())))
 
 
+def _is_zero(value) -> bool:
+    try:
+        return bool(np.asarray(value, dtype=float).size == 1 and float(np.asarray(value, dtype=float).reshape(())) == 0)
+    except (TypeError, ValueError):
+        return False
+
+
+@check
 def check_release_threshold(student: Callable | None = None, seed: int | None = None, n_cases: int = 6) -> None:
     """Check ``release_threshold(slope, weight, f_min, pivot_load) -> F_h`` in N.
 
@@ -85,7 +102,7 @@ def check_release_threshold(student: Callable | None = None, seed: int | None = 
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "release_threshold")
+    student = lookup(student, "release_threshold", (grip.release_threshold, grip.FingerLaw))
 
     def compare(slope, weight, f_min, pivot, label):
         value = call_student(student, slope, weight, f_min, pivot, what=f"release_threshold ({label})")
@@ -95,13 +112,24 @@ def check_release_threshold(student: Callable | None = None, seed: int | None = 
                 raise AssertionError(f"{label}: with m = 0 the fingers never move, whatever the person carries; "
                                      f"return math.inf, got {value!r}")
             return
-        assert_close(value, expected, rtol=1e-6, atol=1e-9, what=f"{label}: the person's force F_h in N")
+        try:
+            assert_close(value, expected, rtol=1e-6, atol=1e-9, what=f"{label}: the person's force F_h in N")
+        except AssertionError as error:
+            plain_unsaturated = f_min + slope * weight < grip.F_CLOSED <= f_min + slope * (weight - pivot)
+            if plain_unsaturated and _is_zero(value):
+                raise AssertionError(
+                    f"{error}. With the pivot the command at F_h = 0 is f_min + m (W − F_pivot) = "
+                    f"{f_min + slope * (weight - pivot):.1f} counts, saturated: the fingers wait until the person's "
+                    "force brings it below 255. (f_min + m W, without F_pivot, is the plain law's command.)"
+                ) from None
+            raise
 
     compare(2.5, 20.0, 230.0, 0.0, "the plain law, m = 2.5 counts/N, f_min = 230, W = 20 N (half the weight)")
     compare(0.0, 20.0, 200.0, 0.0, "m = 0")
     compare(1.0, 15.0, 50.0, 0.0, "unsaturated from the start (f_min + m W below 255)")
     f_min, pivot = grip.calibrate(20.0)
     compare(5.0, 20.0, f_min, pivot, "the calibrated law, m = 5 counts/N, W = 20 N (1.2 times the weight)")
+    compare(2.5, 20.0, f_min, pivot, "the calibrated law, m = 2.5 counts/N, W = 20 N (half the weight)")
     for case in range(n_cases):
         rng = check_rng(seed, 310 + case)
         weight = float(rng.uniform(5.0, 40.0))
@@ -110,9 +138,10 @@ def check_release_threshold(student: Callable | None = None, seed: int | None = 
         pivot = float(rng.uniform(-1.2, 0.2) * weight)
         compare(slope, weight, f_min, pivot, f"case {case + 1} (m = {slope:.3f}, W = {weight:.2f} N, "
                 f"f_min = {f_min:.1f}, F_pivot = {pivot:.2f} N)")
-    passed(f"release_threshold matches the package on {n_cases + 4} cases")
+    passed(f"release_threshold matches the package on {n_cases + 5} cases")
 
 
+@check
 def check_calibrate(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
     """Check ``calibrate(weight, statements) -> (f_min, pivot_load)``.
 
@@ -121,7 +150,7 @@ def check_calibrate(student: Callable | None = None, seed: int | None = None, n_
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "calibrate")
+    student = lookup(student, "calibrate", (grip.calibrate, grip.FingerLaw))
     cases = [(grip.PAPER_WEIGHT, grip.CALIBRATION_STATEMENTS)]
     for case in range(n_cases):
         rng = check_rng(seed, 320 + case)

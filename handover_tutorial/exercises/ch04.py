@@ -17,6 +17,7 @@ from handover_tutorial.exercises.common import (
     assert_close,
     assert_shape,
     call_student,
+    check,
     check_rng,
     lookup,
     passed,
@@ -37,13 +38,15 @@ def _record(rng: np.random.Generator, columns: int | None, rate: float = 200.0, 
     return time, values
 
 
+@check
 def check_sensor_readings(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``sensor_readings(time, values, sample_rate) -> (bin_times, bin_values)``.
 
     time: (T,) increasing, s; values: (T,) or (T, k); sample_rate: Hz. The bins are 1/sample_rate s wide from
     time[0]; each non-empty bin gives the mean of its samples, stamped with the mean time of its samples.
     """
-    student = lookup(student, "sensor_readings")
+    student = lookup(student, "sensor_readings",
+                     (metrics.resample, metrics.complete_bins, metrics._bins, metrics.compute_metrics))
     cases = [(None, 50.0, 200.0), (3, 50.0, 200.0), (6, 50.0, 600.0), (3, 25.0, 200.0)]
     for case, (columns, sample_rate, rate) in enumerate(cases):
         rng = check_rng(seed, 400 + case)
@@ -71,6 +74,7 @@ def check_sensor_readings(student: Callable | None = None, seed: int | None = No
     passed(f"sensor_readings matches the package on {len(cases)} records")
 
 
+@check
 def check_peak_force_rate(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``peak_force_rate(bin_times, bin_forces) -> float``.
 
@@ -78,7 +82,7 @@ def check_peak_force_rate(student: Callable | None = None, seed: int | None = No
     between consecutive readings, in N/s: 0 when |F| never rises (the fall at the release does not count), NaN
     with fewer than two readings.
     """
-    student = lookup(student, "peak_force_rate")
+    student = lookup(student, "peak_force_rate", (metrics.rise_rates, metrics.peak_rate, metrics.compute_metrics))
     rng = check_rng(seed, 410)
     bin_times = np.sort(rng.uniform(0.0, 1.0, size=25)) + 0.02 * np.arange(25)  # uneven spacing
     rising = np.column_stack([np.linspace(0, 30, 25), rng.normal(0, 3, 25), np.linspace(5, -8, 25)])
@@ -112,6 +116,11 @@ def check_peak_force_rate(student: Callable | None = None, seed: int | None = No
             if abs(value - components) < 1e-6 * abs(components):
                 raise AssertionError(f"{label}: got {value:.6g} N/s, the largest rise of one force component. The "
                                      "rate is that of the magnitude |F| = ‖(Fx, Fy, Fz)‖ between readings")
+            change = float(np.max(np.linalg.norm(np.diff(forces, axis=0), axis=1) / np.diff(times)))
+            if abs(value - change) < 1e-6 * abs(change):
+                raise AssertionError(f"{label}: got {value:.6g} N/s, the largest |ΔF| / Δt: how fast the force vector "
+                                     "changes, turning included. The rate is that of the magnitude, Δ|F| / Δt: take "
+                                     "|F| = ‖(Fx, Fy, Fz)‖ of each reading first, then its differences")
             per_bin = float(np.max(np.diff(np.linalg.norm(forces, axis=1))))
             if abs(value - per_bin) < 1e-6 * abs(per_bin):
                 raise AssertionError(f"{label}: got {value:.6g}, the largest rise of |F| per reading, in N. Divide "

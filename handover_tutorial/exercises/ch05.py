@@ -10,8 +10,8 @@ import numbers
 from collections import Counter
 from collections.abc import Callable
 
-from handover_tutorial.exercises.common import call_student, check_rng, lookup, passed
-from handover_tutorial.feedback.records import Preference, Rating, implied_preferences_from_ratings
+from handover_tutorial.exercises.common import call_student, check, check_rng, lookup, passed
+from handover_tutorial.feedback.records import Preference, Rating, implied_preferences_from_ratings, to_gp_data
 
 
 def _as_pairs(result, what: str) -> Counter:
@@ -36,6 +36,15 @@ def _as_pairs(result, what: str) -> Counter:
     return pairs
 
 
+def _repeat_hint(got: Counter, expected: Counter) -> str:
+    if set(got) == set(expected) and sum(got.values()) < sum(expected.values()):
+        return (" The right pairs, but some fewer times than expected: an episode rated twice takes part with each "
+                "of its ratings, so a pair can come more than once (a set, or a check for pairs already found, "
+                "drops the repeats).")
+    return ""
+
+
+@check
 def check_implied_preferences(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
     """Check ``implied_preferences(ratings, min_gap) -> list of (better_id, worse_id)``.
 
@@ -44,7 +53,7 @@ def check_implied_preferences(student: Callable | None = None, seed: int | None 
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "implied_preferences")
+    student = lookup(student, "implied_preferences", (implied_preferences_from_ratings, to_gp_data))
     # An episode rated twice, 7 points apart: its two ratings imply nothing about it against itself.
     ratings = [Rating(3, 9), Rating(8, 5), Rating(3, 2)]
     got = _as_pairs(call_student(student, list(ratings), 2, what="implied_preferences"), "an episode rated twice")
@@ -54,6 +63,14 @@ def check_implied_preferences(student: Callable | None = None, seed: int | None 
                 if any(better == worse for better, worse in got) else "")
         raise AssertionError(f"an episode rated twice (min_gap = 2, ratings [(3, 9), (8, 5), (3, 2)]): expected "
                              f"the pairs {sorted(expected.elements())}, got {sorted(got.elements())}.{hint}")
+    # Episode 3 rated twice, both times 3 or more points above episode 8: the pair (3, 8) comes twice.
+    ratings = [Rating(3, 9), Rating(8, 5), Rating(3, 8)]
+    got = _as_pairs(call_student(student, list(ratings), 2, what="implied_preferences"), "a pair that comes twice")
+    expected = Counter((p.better, p.worse) for p in implied_preferences_from_ratings(ratings, min_gap=2))
+    if got != expected:
+        raise AssertionError(f"a pair that comes twice (min_gap = 2, ratings [(3, 9), (8, 5), (3, 8)]): expected "
+                             f"the pairs {sorted(expected.elements())}, got {sorted(got.elements())}."
+                             f"{_repeat_hint(got, expected)}")
     for case in range(n_cases):
         rng = check_rng(seed, 500 + case)
         n = int(rng.integers(3, 10))
@@ -68,7 +85,7 @@ def check_implied_preferences(student: Callable | None = None, seed: int | None 
             extra = sorted((got - expected).elements())
             raise AssertionError(
                 f"case {case + 1} (min_gap = {min_gap}, ratings {[(r.episode_id, r.value) for r in ratings]}): "
-                f"missing pairs {missing}, unexpected pairs {extra}"
+                f"missing pairs {missing}, unexpected pairs {extra}.{_repeat_hint(got, expected)}"
             )
-    passed(f"implied_preferences matches the package on an episode rated twice and {n_cases} random sets of "
+    passed(f"implied_preferences matches the package on two episodes rated twice and {n_cases} random sets of "
            "ratings")

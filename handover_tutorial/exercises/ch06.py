@@ -16,13 +16,18 @@ from handover_tutorial.exercises.common import (
     assert_close,
     assert_shape,
     call_student,
+    check,
     check_rng,
     in_place_of,
     lookup,
     passed,
     unpack,
 )
-from handover_tutorial.learn import kernels, laplace
+from handover_tutorial.learn import kernels, laplace, probit
+
+#: The package's functions that give the gradient and the Hessian whole: a student's function that calls one is
+#: refused. (Its stable pieces, such as probit.log_cdf_and_ratio, are like scipy's log_ndtr: allowed.)
+_ANSWERS = {"probit_grad_hess": (laplace.log_likelihood, laplace.neg_log_posterior, probit.probit_curvature)}
 
 #: The rating noise handed to the package when only preferences are compared: ratings are absent, so any σ_r
 #: gives the same answer.
@@ -52,6 +57,7 @@ def _problem(rng: np.random.Generator, n_items: int | None = None, with_ratings:
     return K, f, prefs, ratings, float(rng.uniform(0.5, 1.5)), float(rng.uniform(0.5, 1.5)), mean
 
 
+@check
 def check_probit_grad_hess(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
     """Check ``probit_grad_hess(f, preferences, sigma_p) -> (grad, hess)``.
 
@@ -60,7 +66,7 @@ def check_probit_grad_hess(student: Callable | None = None, seed: int | None = N
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "probit_grad_hess")
+    student = lookup(student, "probit_grad_hess", _ANSWERS["probit_grad_hess"])
     for case in range(n_cases):
         _, f, prefs, _, sigma_p, _, _ = _problem(check_rng(seed, 600 + case), with_ratings=False)
         result = call_student(student, f, prefs, sigma_p, what="probit_grad_hess")
@@ -71,15 +77,31 @@ def check_probit_grad_hess(student: Callable | None = None, seed: int | None = N
         if np.allclose(grad, loglik_grad, rtol=1e-6, atol=1e-9) and not np.allclose(grad, 0.0):
             raise AssertionError(f"{label}: the gradient has the wrong sign: it is the gradient of +Σ log Φ, "
                                  "the exercise asks for the negative log likelihood −Σ log Φ")
-        assert_close(grad, -loglik_grad, rtol=1e-6, atol=1e-9, what=f"{label}: the gradient of −Σ log Φ")
         hess = assert_shape(hess, W.shape, f"{label}: the Hessian")
-        assert_close(hess, W, rtol=1e-6, atol=1e-9, what=f"{label}: the Hessian of −Σ log Φ")
+        try:
+            assert_close(grad, -loglik_grad, rtol=1e-6, atol=1e-9, what=f"{label}: the gradient of −Σ log Φ")
+            assert_close(hess, W, rtol=1e-6, atol=1e-9, what=f"{label}: the Hessian of −Σ log Φ")
+        except AssertionError as error:
+            raise AssertionError(f"{error}{_repeated_index_hint(grad, -loglik_grad, prefs)}") from None
     passed(f"probit_grad_hess matches the package on {n_cases} random problems")
 
 
+def _repeated_index_hint(grad: np.ndarray, expected: np.ndarray, prefs: np.ndarray) -> str:
+    """A hint when the gradient is right for every item in one preference and off only for items in several:
+    ``g[idx] += v`` adds one value per repeated index."""
+    counts = np.bincount(prefs.ravel(), minlength=len(expected))
+    off = ~np.isclose(grad, expected, rtol=1e-6, atol=1e-9)
+    if np.any(off) and np.all(counts[off] > 1):
+        return (". Hint: only items that take part in several preferences are off. `g[idx] += values` adds one "
+                "value per repeated index; `np.add.at(g, idx, values)` adds them all (and the same for the "
+                "Hessian's entries)")
+    return ""
+
+
+@check
 def check_probit_far_violations(student: Callable | None = None) -> None:
     """A preference contradicted by a wide margin (z ≈ −42) must still give a finite, correct gradient."""
-    student = lookup(student, "probit_grad_hess")
+    student = lookup(student, "probit_grad_hess", _ANSWERS["probit_grad_hess"])
     f = np.array([0.0, 60.0, 1.0])
     prefs = np.array([[0, 1], [2, 0]])  # item 0 "beats" item 1 although f says the opposite by 60
     result = call_student(student, f, prefs, 1.0, what="probit_grad_hess")
@@ -108,6 +130,7 @@ def _package_probit_grad_hess(f, preferences, sigma_p):
     return -loglik_grad, W
 
 
+@check
 def check_newton_step(student: Callable | None = None, seed: int | None = None, n_cases: int = 3) -> None:
     """Check ``newton_step(K, f, preferences, ratings, sigma_p, sigma_r, mean) -> f_new``.
 
@@ -118,7 +141,7 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "newton_step")
+    student = lookup(student, "newton_step", (laplace.laplace_map,))
     # The step calls probit_grad_hess by name: the package's stands in for the student's exercise 1 meanwhile.
     with in_place_of(student, "probit_grad_hess", _package_probit_grad_hess):
         _check_newton_step(student, seed, n_cases)

@@ -14,6 +14,7 @@ from handover_tutorial.exercises.common import (
     assert_close,
     assert_shape,
     call_student,
+    check,
     check_rng,
     lookup,
     passed,
@@ -45,6 +46,7 @@ def _compare_dual(student: Callable, eta, theta, rewards, features, epsilon, lab
     assert_close(grad[1:], d_theta, rtol=1e-6, atol=1e-8, what=f"{label}: ∂g/∂θ")
 
 
+@check
 def check_creps_dual(student: Callable | None = None, seed: int | None = None, n_cases: int = 4) -> None:
     """Check ``creps_dual(params, rewards, features, epsilon) -> (value, grad)``.
 
@@ -53,16 +55,17 @@ def check_creps_dual(student: Callable | None = None, seed: int | None = None, n
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "creps_dual")
+    student = lookup(student, "creps_dual", (creps.creps_dual,))
     for case in range(n_cases):
         eta, theta, rewards, features, epsilon = _dual_case(check_rng(seed, 700 + case))
         _compare_dual(student, eta, theta, rewards, features, epsilon, f"case {case + 1}")
     passed(f"creps_dual matches the package on {n_cases} random problems")
 
 
+@check
 def check_creps_dual_stable(student: Callable | None = None, seed: int | None = None) -> None:
     """Check that ``creps_dual`` stays finite for a small η and large rewards (it needs the log-sum-exp shift)."""
-    student = lookup(student, "creps_dual")
+    student = lookup(student, "creps_dual", (creps.creps_dual,))
     eta, theta, rewards, features, epsilon = _dual_case(check_rng(seed, 710), eta_range=(1e-3, 2e-3),
                                                         reward_scale=50.0)
     params = np.concatenate([[eta], theta])
@@ -79,13 +82,35 @@ def check_creps_dual_stable(student: Callable | None = None, seed: int | None = 
     passed("creps_dual is stable for small η")
 
 
+def _ridge_hint(A, contexts, omegas, weights, ridge: float) -> str:
+    """A hint when A is what the ridge gives on the covariances with the 1/(1 − Σp²) correction."""
+    if ridge == 0:
+        return ""
+    correction = 1.0 - float(weights @ weights)
+    ds = contexts - weights @ contexts
+    dw = omegas - weights @ omegas
+    cov_ss = (ds * weights[:, None]).T @ ds / correction + ridge * np.eye(contexts.shape[1])
+    cov_ws = (dw * weights[:, None]).T @ ds / correction
+    if np.allclose(A, np.linalg.solve(cov_ss, cov_ws.T).T, rtol=1e-6, atol=1e-8):
+        return (". Hint: the ridge is added to Σ_j p_j (s_j − s̄)(s_j − s̄)ᵀ, the weighted covariance without the "
+                "1/(1 − Σ p²) correction (which np.cov(..., aweights=...) applies); the correction belongs to Σ only")
+    design = np.hstack([np.ones((len(contexts), 1)), contexts])
+    everything = np.linalg.solve(design.T @ (weights[:, None] * design) + ridge * np.eye(design.shape[1]),
+                                 design.T @ (weights[:, None] * omegas))
+    if np.allclose(A, everything[1:].T, rtol=1e-6, atol=1e-8):
+        return (". Hint: your ridge shrinks the offset a too (it is added to the column of ones as well); it acts "
+                "on the gain A only, so that a = ω̄ − A s̄ stays unshrunk")
+    return ""
+
+
+@check
 def check_weighted_ml(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``weighted_ml(contexts, omegas, weights, ridge) -> (a, A, Sigma)``.
 
     contexts: (Q, d_s); omegas: (Q, d_ω); weights: (Q,) summing to one; ridge ≥ 0 on A only. a: (d_ω,),
     A: (d_ω, d_s), Sigma: (d_ω, d_ω) the weighted residual covariance with the 1 / (1 − Σ p²) correction.
     """
-    student = lookup(student, "weighted_ml")
+    student = lookup(student, "weighted_ml", (creps.weighted_ml, creps.creps_update))
     cases = [(1, 3, 1e-6), (2, 2, 0.0), (1, 4, 0.05)]
     for case, (d_s, d_w, ridge) in enumerate(cases):
         rng = check_rng(seed, 720 + case)
@@ -98,16 +123,21 @@ def check_weighted_ml(student: Callable | None = None, seed: int | None = None) 
         a, A, Sigma = unpack(result, 3, "weighted_ml (a, A, Sigma)")
         a_ref, A_ref, Sigma_ref = creps.weighted_ml(contexts, omegas, weights, ridge)
         label = f"case {case + 1} (d_s={d_s}, d_ω={d_w}, ridge={ridge})"
+        # The gain first: a wrong A makes the offset a = ω̄ − A s̄ wrong too.
+        try:
+            assert_close(A, A_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the gain A")
+        except AssertionError as error:
+            raise AssertionError(f"{error}{_ridge_hint(A, contexts, omegas, weights, ridge)}") from None
         assert_close(a, a_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the offset a")
-        assert_close(A, A_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the gain A")
         assert_close(Sigma, Sigma_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the covariance Σ")
     passed(f"weighted_ml matches the package on {len(cases)} random problems")
 
 
+@check
 def check_weighted_ml_uniform(student: Callable | None = None, seed: int | None = None) -> None:
     """With equal weights and no ridge, ``weighted_ml`` must be ordinary least squares and the sample covariance
     of the residuals (divided by Q − 1): the fit a statistics course would give."""
-    student = lookup(student, "weighted_ml")
+    student = lookup(student, "weighted_ml", (creps.weighted_ml, creps.creps_update))
     rng = check_rng(seed, 730)
     q = 40
     contexts = rng.uniform(0.1, 1.0, size=(q, 1))

@@ -21,6 +21,7 @@ from handover_tutorial.exercises.common import (
     assert_close,
     assert_shape,
     call_student,
+    check,
     check_rng,
     lookup,
     passed,
@@ -129,6 +130,7 @@ def _check_distribution(contexts, omegas, policy, label: str) -> None:
         )
 
 
+@check
 def check_artificial_samples(student: Callable | None = None, seed: int | None = None) -> None:
     """Check ``artificial_samples(policy, observed_contexts, n, rng) -> (contexts, omegas)``.
 
@@ -204,6 +206,7 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
     passed("artificial_samples draws μ̂(s) π(ω|s), clipped, from the generator it is given")
 
 
+@check
 def check_confidence_band(student: Callable | None = None, seed: int | None = None,
                           levels: tuple[float, ...] = (0.95,)) -> None:
     """Check ``confidence_band(curves, level) -> (mean, low, high)``.
@@ -212,7 +215,7 @@ def check_confidence_band(student: Callable | None = None, seed: int | None = No
     Student-t band for it, mean ± t_{(1 + level)/2, m − 1} · s / √m with s the sample standard deviation.
     Compared with :func:`handover_tutorial.plots.confidence_band` for m = 2, 3, 5 and 8 trials.
     """
-    student = lookup(student, "confidence_band")
+    student = lookup(student, "confidence_band", (confidence_band,))
     for case, m in enumerate((5, 2, 3, 8)):
         rng = check_rng(seed, 810 + case)
         n_points = int(rng.integers(4, 12))
@@ -229,6 +232,11 @@ def check_confidence_band(student: Callable | None = None, seed: int | None = No
             t = stats.t.ppf(0.5 + level / 2, df=m - 1)
             hints = {
                 "the normal quantile": stats.norm.ppf(0.5 + level / 2) / t,
+                f"the normal quantile rounded to {1.96 if level == 0.95 else 'two decimals'}":
+                    round(float(stats.norm.ppf(0.5 + level / 2)), 2) / t,
+                f"m = {m} degrees of freedom instead of m − 1": stats.t.ppf(0.5 + level / 2, df=m) / t,
+                f"the {level} quantile instead of the {0.5 + level / 2} one (a two-sided band leaves "
+                f"{(1 - level) / 2:g} out on each side)": stats.t.ppf(level, df=m - 1) / t,
                 "the standard deviation with ddof=0": np.sqrt((m - 1) / m),
                 "no division by √m": np.sqrt(m),
             }

@@ -10,7 +10,12 @@ each chapter's checks (``chNN.py``) read as "what is compared to what".
 
 from __future__ import annotations
 
+import contextlib
+import dis
+import functools
 import inspect
+import sys
+import types
 import warnings
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -21,6 +26,34 @@ import numpy as np
 #: The seed every check starts from unless it is told otherwise: fixed, so a failing check fails the same way
 #: on every run and the message can be reproduced.
 CHECK_SEED = 20150
+
+#: An answer's imaginary parts up to this share of its largest entry are rounding: ``scipy.linalg.sqrtm`` of a
+#: real matrix with positive eigenvalues can return a complex matrix whose imaginary parts are about 1e-7 of it.
+IMAGINARY_ROUNDING = 1e-6
+
+
+def check(function: Callable) -> Callable:
+    """Decorate a chapter's check so that nothing it does reaches stderr, where nbgrader would give the graded
+    cell zero points whatever the check found.
+
+    Warnings raised while it runs are printed on stdout as notes (the student's own, from :func:`call_student`,
+    name the student's function), and what is printed on ``sys.stderr`` goes to stdout. numpy's floating-point
+    warnings of the check's own arithmetic are not shown: comparing an answer of inf with an expected inf
+    computes inf − inf, which is no fault of the answer.
+    """
+
+    @functools.wraps(function)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        with (warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"),
+              contextlib.redirect_stderr(sys.stdout)):
+            warnings.simplefilter("always")
+            try:
+                return function(*args, **kwargs)
+            finally:
+                for message in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
+                    print(f"note: while checking, {message}")
+
+    return checked
 
 
 def check_rng(seed: int | None = None, offset: int = 0) -> np.random.Generator:
@@ -38,48 +71,145 @@ def check_rng(seed: int | None = None, offset: int = 0) -> np.random.Generator:
 
 
 def _caller_namespace() -> Mapping[str, Any]:
-    """The globals of the notebook (or module) that called the check: two frames above the lookup."""
+    """The globals of the notebook (or module) that called the check: the first frame up the stack that is not
+    in this package's checks (this helper, lookup(), the chNN.check_xxx and its :func:`check` wrapper)."""
     frame = inspect.currentframe()
     try:
-        # Skip this helper, lookup() and the chNN.check_xxx that called lookup().
-        for _ in range(3):
-            if frame is None or frame.f_back is None:
-                break
+        while frame is not None and str(frame.f_globals.get("__name__", "")).startswith(__package__ + "."):
             frame = frame.f_back
         return frame.f_globals if frame is not None else {}
     finally:
         del frame
 
 
-def lookup(namespace_or_function: Callable | Mapping[str, Any] | None, name: str) -> Callable:
+def lookup(namespace_or_function: Callable | Mapping[str, Any] | None, name: str,
+           answers: tuple[Callable, ...] = ()) -> Callable:
     """The student's function ``name``.
 
     namespace_or_function: the function itself; or a mapping to look ``name`` up in (``globals()`` of the
-    notebook); or None, in which case the caller's caller's globals are searched (the notebook that called the
-    check). Raises AssertionError (a grading failure, not a crash) when the function is missing or not
-    callable.
+    notebook); or None, in which case the globals of the notebook that called the check are searched (the
+    first frame up the stack outside these checks). answers: the package's functions that answer the exercise
+    (the one the check compares with, and any other that does the whole job); a student's function that is one
+    of them, or calls one, is refused (:func:`package_answer_used`). Raises AssertionError (a grading failure,
+    not a crash) when the function is missing, not callable or one of ``answers``.
     """
     if not isinstance(name, str) or not name:
         raise ValueError(f"name must be a non-empty string, got {name!r}")
     if callable(namespace_or_function) and not isinstance(namespace_or_function, Mapping):
-        return namespace_or_function
-    if namespace_or_function is None:
-        namespace = _caller_namespace()
-    elif isinstance(namespace_or_function, Mapping):
-        namespace = namespace_or_function
+        function = namespace_or_function
     else:
-        raise ValueError(
-            f"expected a function, a namespace mapping or None, got {type(namespace_or_function).__name__}"
-        )
-    if name not in namespace:
+        if namespace_or_function is None:
+            namespace = _caller_namespace()
+        elif isinstance(namespace_or_function, Mapping):
+            namespace = namespace_or_function
+        else:
+            raise ValueError(
+                f"expected a function, a namespace mapping or None, got {type(namespace_or_function).__name__}"
+            )
+        if name not in namespace:
+            raise AssertionError(
+                f"No function named `{name}` was found. Define `def {name}(...)` in the exercise cell and run it "
+                "before this check."
+            )
+        function = namespace[name]
+        if not callable(function):
+            raise AssertionError(f"`{name}` exists but is a {type(function).__name__}, not a function.")
+    used = package_answer_used(function, answers)
+    if used is not None:
         raise AssertionError(
-            f"No function named `{name}` was found. Define `def {name}(...)` in the exercise cell and run it "
-            "before this check."
+            f"`{name}` is or calls the package's own `{used}`, which does the whole of this exercise: the "
+            f"exercise is to write `{name}` yourself (numpy, scipy and what the exercise's text names are yours "
+            "to use)."
         )
-    function = namespace[name]
-    if not callable(function):
-        raise AssertionError(f"`{name}` exists but is a {type(function).__name__}, not a function.")
     return function
+
+
+def _code_objects(code: types.CodeType) -> Iterator[types.CodeType]:
+    yield code
+    for constant in code.co_consts:
+        if isinstance(constant, types.CodeType):
+            yield from _code_objects(constant)
+
+
+def _from_its_module(answer: Callable, imported: str | None, names: set[str], namespace: dict) -> bool:
+    """Whether a name spelled like ``answer`` is taken from the answer's module: imported from it (``imported``,
+    the module an ``import`` names), or read as an attribute in code whose names (``names``) include the
+    module's own name or a global that holds the module. scipy.signal.resample is not metrics.resample."""
+    module = str(getattr(answer, "__module__", ""))
+    if imported is not None:
+        return imported == module
+    if module.rsplit(".", 1)[-1] in names:
+        return True
+    return any(isinstance(v, types.ModuleType) and v.__name__ == module for v in (namespace.get(n) for n in names))
+
+
+def package_answer_used(function: Callable, answers: tuple[Callable, ...]) -> str | None:
+    """The name (``module.function``) of the package function among ``answers`` that ``function`` is or calls,
+    or None.
+
+    It is found when ``function`` is one of them (``finger_position = grip.finger_position``), wraps one
+    (``functools.partial``, a bound method), or its code, nested functions, lambdas and the helpers it calls
+    from the same notebook included, reads one: as an attribute (``grip.finger_position(...)``), as a global
+    or a closure variable that holds it, or by importing it. A student who takes pains to hide the call can
+    still get past this; it catches the one-line answer that calls the package.
+    """
+    if not answers:
+        return None
+
+    def named(answer: Callable) -> str:
+        module = str(getattr(answer, "__module__", "")).removeprefix("handover_tutorial.")
+        return f"{module}.{getattr(answer, '__qualname__', getattr(answer, '__name__', '?'))}"
+
+    def is_answer(value: Any) -> Callable | None:
+        return next((a for a in answers if value is a), None)
+
+    by_name = {getattr(a, "__name__", None): a for a in answers}
+    seen: set[int] = set()
+    stack: list[Any] = [function]
+    while stack:
+        candidate = stack.pop()
+        if id(candidate) in seen:
+            continue
+        seen.add(id(candidate))
+        found = is_answer(candidate)
+        if found is not None:
+            return named(found)
+        stack.extend(value for value in (getattr(candidate, "func", None), getattr(candidate, "__func__", None),
+                                         getattr(candidate, "__wrapped__", None)) if value is not None)
+        code = getattr(candidate, "__code__", None)
+        if not isinstance(code, types.CodeType):
+            continue
+        namespace = getattr(candidate, "__globals__", {})
+        for cell in getattr(candidate, "__closure__", None) or ():
+            try:
+                stack.append(cell.cell_contents)
+            except ValueError:  # an empty cell
+                pass
+        codes = list(_code_objects(code))
+        names = {name for inner in codes for name in (*inner.co_names, *inner.co_freevars, *inner.co_varnames)}
+        if not isinstance(namespace, dict):
+            namespace = {}
+
+        for inner in codes:
+            imported = None
+            for instruction in dis.get_instructions(inner):
+                if instruction.opname == "IMPORT_NAME":
+                    imported = str(instruction.argval)
+                if instruction.opname in ("LOAD_ATTR", "LOAD_METHOD", "IMPORT_FROM") \
+                        and instruction.argval in by_name:
+                    answer = by_name[instruction.argval]
+                    source = imported if instruction.opname == "IMPORT_FROM" else None
+                    if _from_its_module(answer, source, names, namespace):
+                        return named(answer)
+                if instruction.opname in ("LOAD_GLOBAL", "LOAD_NAME"):
+                    value = namespace.get(instruction.argval)
+                    found = is_answer(value)
+                    if found is not None:
+                        return named(found)
+                    # A helper of the student's own, defined in the same notebook.
+                    if isinstance(value, types.FunctionType) and value.__globals__ is namespace:
+                        stack.append(value)
+    return None
 
 
 @contextmanager
@@ -104,14 +234,19 @@ def call_student(function: Callable, *args: Any, what: str | None = None, **kwar
 
     Array arguments are copied first (also inside tuples and lists) so that a function that modifies its inputs
     cannot spoil the reference computation that follows. Warnings the function raises (numpy's "divide by
-    zero encountered in log", say) are printed on stdout as a note: on stderr they would make nbgrader give the
-    graded cell zero points, whatever the checks found.
+    zero encountered in log", say) are printed on stdout as a note, and what it prints on ``sys.stderr`` goes
+    to stdout: on stderr either would make nbgrader give the graded cell zero points, whatever the checks
+    found.
     """
     label = what or getattr(function, "__name__", "your function")
     args = tuple(_copied(a) for a in args)
     kwargs = {k: _copied(v) for k, v in kwargs.items()}
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        # numpy's default floating-point warnings, even inside a check (which silences its own); what the
+        # function prints on sys.stderr goes to stdout.
+        with (warnings.catch_warnings(record=True) as caught,
+              np.errstate(divide="warn", over="warn", invalid="warn", under="ignore"),
+              contextlib.redirect_stderr(sys.stdout)):
             warnings.simplefilter("always")
             result = function(*args, **kwargs)
         for message in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
@@ -126,7 +261,14 @@ def call_student(function: Callable, *args: Any, what: str | None = None, **kwar
     except AssertionError:
         raise
     except Exception as error:  # noqa: BLE001 - any crash of student code is a failed check, with its reason
-        raise AssertionError(f"{label} raised {type(error).__name__}: {error}") from error
+        hint = ""
+        if isinstance(error, ValueError) and "truth value of an array" in str(error):
+            hint = (" The check passes numpy arrays: `if`, `and`, `or` and Python's min and max need one number, "
+                    "where np.where, np.clip, np.minimum and np.maximum work elementwise.")
+        text = str(error).rstrip()
+        if hint and not text.endswith("."):
+            text += "."
+        raise AssertionError(f"{label} raised {type(error).__name__}: {text}{hint}") from error
 
 
 def _copied(value: Any) -> Any:
@@ -154,6 +296,27 @@ def _describe(value: np.ndarray) -> str:
         return np.array2string(value)
 
 
+def as_floats(value: Any, what: str = "the result") -> np.ndarray:
+    """``value`` (a student's answer) as a float array.
+
+    A complex answer whose imaginary parts are rounding (at most :data:`IMAGINARY_ROUNDING` of its largest
+    entry, or of 1) is read as its real part, with a note on stdout; one with larger imaginary parts raises
+    AssertionError naming ``what``. Values that are not numbers raise TypeError or ValueError, for the caller
+    to word.
+    """
+    array = np.asarray(value)
+    if np.iscomplexobj(array):
+        imaginary = float(np.max(np.abs(array.imag), initial=0.0))
+        largest = float(np.max(np.abs(array.real), initial=0.0))
+        if not imaginary <= IMAGINARY_ROUNDING * max(largest, 1.0):
+            raise AssertionError(f"{what}: is complex, with imaginary parts up to {imaginary:.3g}; the answer is "
+                                 "real")
+        print(f"note: {what} is complex, with imaginary parts of at most {imaginary:.1e} (rounding); the check "
+              "reads its real part (np.real(...) drops them)")
+        array = array.real
+    return np.asarray(array, dtype=float)
+
+
 def assert_close(
     actual: Any, expected: Any, rtol: float = 1e-6, atol: float = 1e-9, what: str = "the result"
 ) -> None:
@@ -168,7 +331,7 @@ def assert_close(
     if actual is None:
         raise AssertionError(f"{what}: your function returned None (did you forget `return`?)")
     try:
-        a = np.asarray(actual, dtype=float)
+        a = as_floats(actual, what)
     except (TypeError, ValueError) as error:
         kind = type(actual).__name__
         raise AssertionError(f"{what}: could not read {kind} as numbers ({error})") from error
@@ -196,7 +359,7 @@ def assert_shape(actual: Any, shape: tuple[int, ...], what: str = "the result") 
     if actual is None:
         raise AssertionError(f"{what}: your function returned None (did you forget `return`?)")
     try:
-        a = np.asarray(actual, dtype=float)
+        a = as_floats(actual, what)
     except (TypeError, ValueError) as error:
         kind = type(actual).__name__
         raise AssertionError(f"{what}: expected an array of shape {tuple(shape)}; could not read the {kind} "
