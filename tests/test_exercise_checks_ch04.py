@@ -113,3 +113,15 @@ def test_the_usual_mistakes_of_the_peak_force_rate_are_named(mistake, fragment):
 def test_a_rate_that_is_not_one_number_is_named():
     with pytest.raises(AssertionError, match="should return one number"):
         ch04.check_peak_force_rate(lambda bin_times, bin_forces: [1.0, 2.0])
+
+
+def test_a_complex_rate_is_refused_unless_its_imaginary_part_is_rounding(capsys):
+    def complex_rate(bin_times, bin_forces, imaginary):
+        rate = peak_force_rate(bin_times, bin_forces)
+        return np.complex128(rate + 1j * imaginary * rate)
+
+    with pytest.raises(AssertionError, match="the peak force rate: is complex"):
+        ch04.check_peak_force_rate(lambda t, f: complex_rate(t, f, 1.0))
+    ch04.check_peak_force_rate(lambda t, f: complex_rate(t, f, 1e-12))
+    out, err = capsys.readouterr()
+    assert "is complex, with imaginary parts of at most" in out and err == ""

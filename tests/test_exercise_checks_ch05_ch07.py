@@ -322,3 +322,44 @@ def test_checks_find_the_function_by_name_in_the_caller():
 def test_checks_reject_a_bad_number_of_cases(check):
     with pytest.raises(ValueError, match="n_cases"):
         check(lambda *a: None, n_cases=0)
+
+
+def test_ch06_a_gradient_built_from_the_packages_per_preference_pieces_is_the_students_own():
+    # probit.probit_curvature gives λ and h per preference (chapter 6 shows it before the exercise): putting
+    # them together into the gradient and the Hessian is the exercise, so it is not refused.
+    from handover_tutorial.learn import probit
+
+    def from_pieces(f, preferences, sigma_p):
+        s = np.sqrt(2.0) * sigma_p
+        b, w = preferences[:, 0], preferences[:, 1]
+        lam, h, _ = probit.probit_curvature((f[b] - f[w]) / s)
+        grad = np.zeros_like(f)
+        np.add.at(grad, b, -lam / s)
+        np.add.at(grad, w, lam / s)
+        hess = np.zeros((len(f), len(f)))
+        for rows, cols, sign in ((b, b, 1), (w, w, 1), (b, w, -1), (w, b, -1)):
+            np.add.at(hess, (rows, cols), sign * h / s**2)
+        return grad, hess
+
+    ch06.check_probit_grad_hess(from_pieces)
+    ch06.check_probit_far_violations(from_pieces)
+
+
+def test_ch06_a_newton_step_from_the_packages_whole_objective_is_refused():
+    from handover_tutorial.learn import laplace
+
+    def from_the_package(K, f, preferences, ratings, sigma_p, sigma_r, mean):
+        _, grad, hess = laplace.neg_log_posterior(f, K, preferences, ratings, sigma_p, sigma_r, mean)
+        return f - np.linalg.solve(hess, grad)
+
+    with pytest.raises(AssertionError, match="learn.laplace.neg_log_posterior"):
+        ch06.check_newton_step(from_the_package)
+
+
+def test_ch07_a_dual_value_with_a_large_imaginary_part_is_refused():
+    def complex_value(params, rewards, features, epsilon):
+        value, grad = creps_dual(params, rewards, features, epsilon)
+        return value + 1j * abs(value), grad
+
+    with pytest.raises(AssertionError, match="the dual value: is complex"):
+        ch07.check_creps_dual(complex_value)

@@ -291,3 +291,80 @@ def test_a_function_of_another_library_spelled_like_the_answer_is_not_refused():
     assert common.package_answer_used(by_scipy, answers) is None
     assert common.package_answer_used(imported_from_scipy, answers) is None
     assert common.package_answer_used(by_the_package, answers) == "sim.metrics.resample"
+
+
+def _in_a_notebook(source: str) -> dict:
+    """Run ``source`` as a notebook cell would: in a fresh namespace of its own, which is its functions'
+    globals."""
+    namespace = {"__name__": "__main__"}
+    exec(source, namespace)  # noqa: S102 - the test's own code
+    return namespace
+
+
+def test_a_students_own_method_spelled_like_the_answer_is_not_refused():
+    from handover_tutorial.exercises import ch03
+
+    cell = _in_a_notebook(
+        "import numpy as np\n"
+        "from handover_tutorial.sim import grip\n"
+        "class Law:\n"
+        "    def __init__(self, slope, f_min):\n"
+        "        self.slope, self.f_min = slope, f_min\n"
+        "    def finger_position(self, load):\n"
+        "        return np.clip(self.f_min + self.slope * np.asarray(load, dtype=float), grip.F_OPEN, grip.F_CLOSED)\n"
+        "def finger_position(load, slope, f_min):\n"
+        "    law = Law(slope, f_min)\n"
+        "    return law.finger_position(load)\n"
+    )
+    ch03.check_finger_position(cell["finger_position"])
+
+
+@pytest.mark.parametrize("body", [
+    "def finger_position(load, slope, f_min, _impl=grip.finger_position):\n    return _impl(load, slope, f_min)\n",
+    "IMPL = {'law': grip.finger_position}\n"
+    "def finger_position(load, slope, f_min):\n    return IMPL['law'](load, slope, f_min)\n",
+    "finger_position = np.vectorize(grip.finger_position)\n",
+    "class Law:\n    law = staticmethod(grip.finger_position)\n"
+    "def finger_position(load, slope, f_min):\n    return Law.law(load, slope, f_min)\n",
+    "class Law:\n    def __call__(self, load, slope, f_min):\n        return grip.finger_position(load, slope, f_min)\n"
+    "finger_position = Law()\n",
+    "import handover_tutorial\n"
+    "def finger_position(load, slope, f_min):\n"
+    "    return handover_tutorial.sim.grip.finger_position(load, slope, f_min)\n",
+    "def finger_position(load, slope, f_min):\n"
+    "    import handover_tutorial.sim.grip as g\n    return g.finger_position(load, slope, f_min)\n",
+], ids=["default argument", "dict", "np.vectorize", "staticmethod", "callable object", "full path", "local import"])
+def test_plain_ways_to_call_the_packages_answer_are_refused(body):
+    from handover_tutorial.exercises import ch03
+
+    cell = _in_a_notebook("import numpy as np\nfrom handover_tutorial.sim import grip\n" + body)
+    with pytest.raises(AssertionError, match="calls the package's own `sim.grip.finger_position`"):
+        ch03.check_finger_position(cell["finger_position"])
+
+
+def test_the_policys_own_sampler_called_through_its_class_is_refused():
+    from handover_tutorial.exercises import ch08
+
+    cell = _in_a_notebook(
+        "from handover_tutorial.learn.policy import LinearGaussianPolicy\n"
+        "def artificial_samples(policy, observed_contexts, n, rng):\n"
+        "    contexts = observed_contexts[rng.integers(len(observed_contexts), size=n)]\n"
+        "    return contexts, LinearGaussianPolicy.sample(policy, contexts, rng)\n"
+    )
+    with pytest.raises(AssertionError, match="learn.policy.LinearGaussianPolicy.sample"):
+        ch08.check_artificial_samples(cell["artificial_samples"])
+
+
+def test_a_check_tells_each_note_once(capsys):
+    def logs(x):
+        return np.log(np.asarray(x))
+
+    @common.check
+    def many_calls():
+        for _ in range(30):
+            common.call_student(logs, 0.0, what="logs")
+
+    many_calls()
+    many_calls()  # another check: told again
+    out = capsys.readouterr().out
+    assert out.count("note: logs warned: RuntimeWarning: divide by zero") == 2

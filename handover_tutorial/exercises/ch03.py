@@ -36,10 +36,10 @@ def check_finger_position(student: Callable | None = None, seed: int | None = No
     assert_close(value, 190.0, rtol=0, atol=1e-9, what="finger_position(20 N, 2 counts/N, 150 counts)")
     # Saturation at both ends of the Robotiq range.
     value = call_student(student, 60.0, 3.0, 150.0, what="finger_position")
-    if value is not None and float(np.asarray(value)) > grip.F_CLOSED + 1e-9:
+    if value is not None and np.size(value) == 1 and float(np.real(np.asarray(value))) > grip.F_CLOSED + 1e-9:
         raise AssertionError(
-            f"finger_position(60 N, 3 counts/N, 150 counts) = {float(np.asarray(value)):g}: the Robotiq command "
-            f"cannot exceed full closure, {grip.F_CLOSED:g} counts. Saturate the result."
+            f"finger_position(60 N, 3 counts/N, 150 counts) = {float(np.real(np.asarray(value))):g}: the Robotiq "
+            f"command cannot exceed full closure, {grip.F_CLOSED:g} counts. Saturate the result."
         )
     assert_close(value, grip.F_CLOSED, rtol=0, atol=1e-9, what="a command beyond full closure")
     value = call_student(student, -80.0, 5.0, 150.0, what="finger_position")
@@ -62,7 +62,7 @@ def check_finger_position(student: Callable | None = None, seed: int | None = No
             assert_close(value, expected, rtol=1e-6, atol=1e-9, what=what)
         except AssertionError as error:
             rounded = value is not None and np.shape(value) == expected.shape and np.allclose(
-                np.asarray(value, dtype=float), np.rint(expected), rtol=0, atol=1e-9)
+                np.real(np.asarray(value)), np.rint(expected), rtol=0, atol=1e-9)
             if rounded:
                 raise AssertionError(f"{error}. Your commands are the right ones rounded to whole counts: return "
                                      "them unrounded (the law's command is a real number)") from None
@@ -79,7 +79,7 @@ def _is_plus_infinity(value) -> bool:
     if isinstance(value, str | bytes) or value is None:
         return False
     try:
-        array = np.asarray(value, dtype=float)
+        array = np.real(np.asarray(value)).astype(float)
     except (TypeError, ValueError):
         return False
     return array.size == 1 and bool(np.isposinf(array.reshape(())))
@@ -87,7 +87,8 @@ def _is_plus_infinity(value) -> bool:
 
 def _is_zero(value) -> bool:
     try:
-        return bool(np.asarray(value, dtype=float).size == 1 and float(np.asarray(value, dtype=float).reshape(())) == 0)
+        array = np.real(np.asarray(value)).astype(float)
+        return bool(array.size == 1 and float(array.reshape(())) == 0)
     except (TypeError, ValueError):
         return False
 
@@ -166,8 +167,10 @@ def check_calibrate(student: Callable | None = None, seed: int | None = None, n_
         f_min_ref, pivot_ref = grip.calibrate(weight, statements=statements)
         assert_close(f_min, f_min_ref, rtol=1e-6, atol=1e-7, what=f"{label} (W = {weight:.2f} N): f_min in counts")
         assert_close(pivot, pivot_ref, rtol=1e-6, atol=1e-7, what=f"{label} (W = {weight:.2f} N): F_pivot in N")
+        # (Both are numbers now; an imaginary part of rounding was noted above.)
+        f_min, pivot = (float(np.real(np.asarray(v)).reshape(())) for v in (f_min, pivot))
         for slope, fraction in statements:
-            opens = grip.release_threshold(slope, weight, f_min=float(f_min), pivot_load=float(pivot))
+            opens = grip.release_threshold(slope, weight, f_min=f_min, pivot_load=pivot)
             if abs(opens - fraction * weight) > 1e-6 * weight:
                 raise AssertionError(
                     f"{label}: with your constants m = {slope:g} starts to open at {opens:.4g} N, not at "

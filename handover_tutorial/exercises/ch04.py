@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from handover_tutorial.exercises.common import (
+    as_floats,
     assert_close,
     assert_shape,
     call_student,
@@ -100,7 +101,7 @@ def check_peak_force_rate(student: Callable | None = None, seed: int | None = No
             raise AssertionError(f"{label}: peak_force_rate returned None (did you forget `return`? With fewer than "
                                  "two readings, return math.nan)")
         try:
-            value = float(np.asarray(value, dtype=float).reshape(()))
+            value = float(as_floats(value, f"{label}: the peak force rate").reshape(()))
         except (TypeError, ValueError) as error:
             raise AssertionError(f"{label}: peak_force_rate should return one number, got {value!r:.80}") from error
         if math.isnan(expected):

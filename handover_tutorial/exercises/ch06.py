@@ -13,6 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from handover_tutorial.exercises.common import (
+    as_floats,
     assert_close,
     assert_shape,
     call_student,
@@ -23,11 +24,13 @@ from handover_tutorial.exercises.common import (
     passed,
     unpack,
 )
-from handover_tutorial.learn import kernels, laplace, probit
+from handover_tutorial.learn import kernels, laplace
 
-#: The package's functions that give the gradient and the Hessian whole: a student's function that calls one is
-#: refused. (Its stable pieces, such as probit.log_cdf_and_ratio, are like scipy's log_ndtr: allowed.)
-_ANSWERS = {"probit_grad_hess": (laplace.log_likelihood, laplace.neg_log_posterior, probit.probit_curvature)}
+#: The package's functions that give an exercise's answer whole (the gradient and the Hessian; the step from
+#: them): a student's function that calls one is refused. Its pieces per preference (probit.log_cdf_and_ratio,
+#: probit.probit_curvature, which chapter 6 shows) are like scipy's log_ndtr: allowed.
+_ANSWERS = {"probit_grad_hess": (laplace.log_likelihood, laplace.neg_log_posterior),
+            "newton_step": (laplace.laplace_map, laplace.neg_log_posterior)}
 
 #: The rating noise handed to the package when only preferences are compared: ratings are absent, so any σ_r
 #: gives the same answer.
@@ -107,8 +110,8 @@ def check_probit_far_violations(student: Callable | None = None) -> None:
     result = call_student(student, f, prefs, 1.0, what="probit_grad_hess")
     grad, hess = unpack(result, 2, "probit_grad_hess (grad, hess)")
     _, loglik_grad, W = laplace.log_likelihood(f, prefs, None, 1.0, _UNUSED_SIGMA_R)
-    grad = np.asarray(grad, dtype=float)
-    if not np.all(np.isfinite(grad)) or not np.all(np.isfinite(np.asarray(hess, dtype=float))):
+    grad = as_floats(grad, "far violation: the gradient")
+    if not np.all(np.isfinite(grad)) or not np.all(np.isfinite(as_floats(hess, "far violation: the Hessian"))):
         raise AssertionError(
             "probit_grad_hess returned NaN or inf for a strongly violated preference (z ≈ −42): compute "
             "φ(z)/Φ(z) without dividing two tiny numbers, e.g. exp(log φ(z) − log Φ(z)) with scipy.special.log_ndtr"
@@ -141,7 +144,7 @@ def check_newton_step(student: Callable | None = None, seed: int | None = None, 
     """
     if not isinstance(n_cases, int) or n_cases < 1:
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
-    student = lookup(student, "newton_step", (laplace.laplace_map,))
+    student = lookup(student, "newton_step", _ANSWERS["newton_step"])
     # The step calls probit_grad_hess by name: the package's stands in for the student's exercise 1 meanwhile.
     with in_place_of(student, "probit_grad_hess", _package_probit_grad_hess):
         _check_newton_step(student, seed, n_cases)

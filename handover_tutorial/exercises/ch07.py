@@ -11,6 +11,7 @@ from collections.abc import Callable
 import numpy as np
 
 from handover_tutorial.exercises.common import (
+    as_floats,
     assert_close,
     assert_shape,
     call_student,
@@ -39,7 +40,7 @@ def _compare_dual(student: Callable, eta, theta, rewards, features, epsilon, lab
     result = call_student(student, params, rewards, features, epsilon, what="creps_dual")
     value, grad = unpack(result, 2, "creps_dual (value, grad)")
     g, d_eta, d_theta = creps.creps_dual(eta, theta, rewards, features, epsilon)
-    assert_close(np.asarray(value, dtype=float).reshape(()), g, rtol=1e-6, atol=1e-8,
+    assert_close(as_floats(value, f"{label}: the dual value").reshape(()), g, rtol=1e-6, atol=1e-8,
                  what=f"{label}: the dual value g(η, θ)")
     grad = assert_shape(grad, params.shape, f"{label}: the gradient [∂g/∂η, ∂g/∂θ]")
     assert_close(grad[0], d_eta, rtol=1e-6, atol=1e-8, what=f"{label}: ∂g/∂η")
@@ -71,7 +72,8 @@ def check_creps_dual_stable(student: Callable | None = None, seed: int | None = 
     params = np.concatenate([[eta], theta])
     value, grad = unpack(call_student(student, params, rewards, features, epsilon, what="creps_dual"), 2,
                          "creps_dual (value, grad)")
-    if not (np.all(np.isfinite(np.asarray(value, dtype=float))) and np.all(np.isfinite(np.asarray(grad, float)))):
+    numbers = (as_floats(value, "the dual value"), as_floats(grad, "the gradient"))
+    if not all(np.all(np.isfinite(x)) for x in numbers):
         raise AssertionError(
             "creps_dual returned NaN or inf with η = 0.001 and rewards of size 50. Either exp(R/η) overflowed "
             "(subtract the largest exponent before exponentiating: log Σ exp(z) = z_max + log Σ exp(z − z_max)), "

@@ -138,7 +138,7 @@ def check_artificial_samples(student: Callable | None = None, seed: int | None =
     observed_contexts: (E, d_s); n: Q; rng: a numpy Generator. contexts: (n, d_s) rows of observed_contexts drawn
     uniformly with replacement; omegas: (n, d_ω), N(a + A s, Σ) per row, clipped with ``policy.clip``.
     """
-    student = lookup(student, "artificial_samples")
+    student = lookup(student, "artificial_samples", (LinearGaussianPolicy.sample,))
     rng = check_rng(seed, 800)
 
     # 1. The distribution, with bounds too far away to matter.

@@ -11,6 +11,7 @@ each chapter's checks (``chNN.py``) read as "what is compared to what".
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import dis
 import functools
 import inspect
@@ -31,6 +32,20 @@ CHECK_SEED = 20150
 #: real matrix with positive eigenvalues can return a complex matrix whose imaginary parts are about 1e-7 of it.
 IMAGINARY_ROUNDING = 1e-6
 
+#: The notes printed so far by the check that is running (each is printed once per check), or None outside one.
+_NOTES: contextvars.ContextVar[set | None] = contextvars.ContextVar("notes", default=None)
+
+
+def note(text: str) -> None:
+    """Print ``note: text`` on stdout, once per check: a check that calls the student's function 30 times
+    tells a warning once."""
+    printed = _NOTES.get()
+    if printed is not None:
+        if text in printed:
+            return
+        printed.add(text)
+    print(f"note: {text}")
+
 
 def check(function: Callable) -> Callable:
     """Decorate a chapter's check so that nothing it does reaches stderr, where nbgrader would give the graded
@@ -44,14 +59,19 @@ def check(function: Callable) -> Callable:
 
     @functools.wraps(function)
     def checked(*args: Any, **kwargs: Any) -> Any:
-        with (warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"),
-              contextlib.redirect_stderr(sys.stdout)):
-            warnings.simplefilter("always")
-            try:
-                return function(*args, **kwargs)
-            finally:
-                for message in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
-                    print(f"note: while checking, {message}")
+        token = _NOTES.set(set()) if _NOTES.get() is None else None
+        try:
+            with (warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"),
+                  contextlib.redirect_stderr(sys.stdout)):
+                warnings.simplefilter("always")
+                try:
+                    return function(*args, **kwargs)
+                finally:
+                    for message in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
+                        note(f"while checking, {message}")
+        finally:
+            if token is not None:
+                _NOTES.reset(token)
 
     return checked
 
@@ -131,16 +151,48 @@ def _code_objects(code: types.CodeType) -> Iterator[types.CodeType]:
             yield from _code_objects(constant)
 
 
-def _from_its_module(answer: Callable, imported: str | None, names: set[str], namespace: dict) -> bool:
-    """Whether a name spelled like ``answer`` is taken from the answer's module: imported from it (``imported``,
-    the module an ``import`` names), or read as an attribute in code whose names (``names``) include the
-    module's own name or a global that holds the module. scipy.signal.resample is not metrics.resample."""
-    module = str(getattr(answer, "__module__", ""))
-    if imported is not None:
-        return imported == module
-    if module.rsplit(".", 1)[-1] in names:
-        return True
-    return any(isinstance(v, types.ModuleType) and v.__name__ == module for v in (namespace.get(n) for n in names))
+_UNKNOWN = object()
+
+
+def _raw(value: Any) -> Any:
+    """A function behind a staticmethod, classmethod or bound method; else the value itself."""
+    return getattr(value, "__func__", value)
+
+
+def _attribute(owner: Any, name: str) -> Any:
+    # Without running a property's code: the checks only look.
+    if owner is _UNKNOWN:
+        return _UNKNOWN
+    try:
+        return _raw(inspect.getattr_static(owner, name))
+    except AttributeError:
+        return _UNKNOWN
+
+
+def _read_from(instructions: list, k: int, namespace: dict, closure: dict, imported: list) -> Any:
+    """The object that the attribute load ``instructions[k]`` reads from, where the code says it plainly: a
+    global or closure variable, followed by attribute loads (``handover_tutorial.sim.grip``); a local variable
+    counts when the same code imports a module that holds the attribute (``import … as g`` inside the function).
+    _UNKNOWN otherwise."""
+    j, chain = k - 1, []
+    while j >= 0 and instructions[j].opname in ("LOAD_ATTR", "LOAD_METHOD"):
+        chain.append(str(instructions[j].argval))
+        j -= 1
+    if j < 0:
+        return _UNKNOWN
+    base = instructions[j]
+    if base.opname in ("LOAD_GLOBAL", "LOAD_NAME"):
+        owner = namespace.get(base.argval, _UNKNOWN)
+    elif base.opname in ("LOAD_DEREF", "LOAD_CLASSDEREF"):
+        owner = closure.get(base.argval, _UNKNOWN)
+    elif base.opname == "LOAD_FAST" and not chain:
+        name = str(instructions[k].argval)
+        return next((m for m in imported if _attribute(m, name) is not _UNKNOWN), _UNKNOWN)
+    else:
+        return _UNKNOWN
+    for name in reversed(chain):
+        owner = _attribute(owner, name)
+    return owner
 
 
 def package_answer_used(function: Callable, answers: tuple[Callable, ...]) -> str | None:
@@ -148,10 +200,13 @@ def package_answer_used(function: Callable, answers: tuple[Callable, ...]) -> st
     or None.
 
     It is found when ``function`` is one of them (``finger_position = grip.finger_position``), wraps one
-    (``functools.partial``, a bound method), or its code, nested functions, lambdas and the helpers it calls
-    from the same notebook included, reads one: as an attribute (``grip.finger_position(...)``), as a global
-    or a closure variable that holds it, or by importing it. A student who takes pains to hide the call can
-    still get past this; it catches the one-line answer that calls the package.
+    (``functools.partial``, a bound method, ``np.vectorize``, a default argument, a callable object), or its
+    code, nested functions, lambdas and the helpers it calls from the same notebook included, reads one: as an
+    attribute of a module or class it names (``grip.finger_position(...)``, ``LinearGaussianPolicy.sample``), as
+    a global or closure variable that holds it (or a dict, list or tuple that holds it), or by importing it from
+    its module. A name that is only spelled like an answer is not one: the student's own method
+    ``law.finger_position`` and scipy's ``signal.resample`` are their own. A student who takes pains to hide
+    the call (``getattr`` with a string, ``sys.modules``) can still get past this; it catches the plain call.
     """
     if not answers:
         return None
@@ -161,9 +216,17 @@ def package_answer_used(function: Callable, answers: tuple[Callable, ...]) -> st
         return f"{module}.{getattr(answer, '__qualname__', getattr(answer, '__name__', '?'))}"
 
     def is_answer(value: Any) -> Callable | None:
+        value = _raw(value)
         return next((a for a in answers if value is a), None)
 
-    by_name = {getattr(a, "__name__", None): a for a in answers}
+    def held(value: Any) -> list:
+        # What a global holds, one level down, when it is a plain container.
+        if isinstance(value, dict):
+            return list(value.values())
+        if isinstance(value, list | tuple | set | frozenset):
+            return list(value)
+        return []
+
     seen: set[int] = set()
     stack: list[Any] = [function]
     while stack:
@@ -174,41 +237,63 @@ def package_answer_used(function: Callable, answers: tuple[Callable, ...]) -> st
         found = is_answer(candidate)
         if found is not None:
             return named(found)
-        stack.extend(value for value in (getattr(candidate, "func", None), getattr(candidate, "__func__", None),
-                                         getattr(candidate, "__wrapped__", None)) if value is not None)
+        if isinstance(candidate, types.ModuleType | type):
+            continue
         code = getattr(candidate, "__code__", None)
         if not isinstance(code, types.CodeType):
+            # A wrapper or a callable object: what it holds, and its class's __call__.
+            stack.extend(v for v in (getattr(candidate, "func", None), getattr(candidate, "__func__", None),
+                                     getattr(candidate, "__wrapped__", None), getattr(candidate, "pyfunc", None))
+                         if v is not None)
+            stack.extend(getattr(candidate, "args", None) or ())
+            stack.extend((getattr(candidate, "keywords", None) or {}).values())
+            call = inspect.getattr_static(type(candidate), "__call__", None)
+            if isinstance(call, types.FunctionType):
+                stack.append(call)
             continue
-        namespace = getattr(candidate, "__globals__", {})
-        for cell in getattr(candidate, "__closure__", None) or ():
-            try:
-                stack.append(cell.cell_contents)
-            except ValueError:  # an empty cell
-                pass
-        codes = list(_code_objects(code))
-        names = {name for inner in codes for name in (*inner.co_names, *inner.co_freevars, *inner.co_varnames)}
+        namespace = getattr(candidate, "__globals__", None)
         if not isinstance(namespace, dict):
             namespace = {}
-
-        for inner in codes:
-            imported = None
-            for instruction in dis.get_instructions(inner):
-                if instruction.opname == "IMPORT_NAME":
-                    imported = str(instruction.argval)
-                if instruction.opname in ("LOAD_ATTR", "LOAD_METHOD", "IMPORT_FROM") \
-                        and instruction.argval in by_name:
-                    answer = by_name[instruction.argval]
-                    source = imported if instruction.opname == "IMPORT_FROM" else None
-                    if _from_its_module(answer, source, names, namespace):
-                        return named(answer)
-                if instruction.opname in ("LOAD_GLOBAL", "LOAD_NAME"):
-                    value = namespace.get(instruction.argval)
+        stack.extend(getattr(candidate, "__defaults__", None) or ())
+        stack.extend((getattr(candidate, "__kwdefaults__", None) or {}).values())
+        closure = {}
+        for name, cell in zip(code.co_freevars, getattr(candidate, "__closure__", None) or (), strict=False):
+            try:
+                closure[name] = cell.cell_contents
+            except ValueError:  # an empty cell
+                continue
+            stack.append(closure[name])
+        for inner in _code_objects(code):
+            instructions = list(dis.get_instructions(inner))
+            imported: list = []
+            module_name = None
+            for k, instruction in enumerate(instructions):
+                op, argument = instruction.opname, instruction.argval
+                if op == "IMPORT_NAME":
+                    module_name = str(argument)
+                    imported.append(sys.modules.get(module_name, _UNKNOWN))
+                elif op == "IMPORT_FROM":
+                    source = sys.modules.get(module_name, _UNKNOWN) if module_name else _UNKNOWN
+                    value = _attribute(source, str(argument))
                     found = is_answer(value)
                     if found is not None:
                         return named(found)
-                    # A helper of the student's own, defined in the same notebook.
+                    imported.append(value)
+                elif op in ("LOAD_ATTR", "LOAD_METHOD"):
+                    owner = _read_from(instructions, k, namespace, closure, imported)
+                    found = is_answer(_attribute(owner, str(argument)))
+                    if found is not None:
+                        return named(found)
+                elif op in ("LOAD_GLOBAL", "LOAD_NAME"):
+                    value = namespace.get(argument, _UNKNOWN)
+                    found = is_answer(value) or next(filter(None, map(is_answer, held(value))), None)
+                    if found is not None:
+                        return named(found)
+                    # A helper of the student's own (or a class of theirs), defined in the same notebook.
                     if isinstance(value, types.FunctionType) and value.__globals__ is namespace:
                         stack.append(value)
+                    elif isinstance(value, type) and value.__module__ == namespace.get("__name__"):
+                        stack.extend(v for v in vars(value).values() if isinstance(_raw(v), types.FunctionType))
     return None
 
 
@@ -250,7 +335,7 @@ def call_student(function: Callable, *args: Any, what: str | None = None, **kwar
             warnings.simplefilter("always")
             result = function(*args, **kwargs)
         for message in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
-            print(f"note: {label} warned: {message}")
+            note(f"{label} warned: {message}")
         return result
     except NotImplementedError as error:
         inner = _innermost_function(error)
@@ -306,13 +391,15 @@ def as_floats(value: Any, what: str = "the result") -> np.ndarray:
     """
     array = np.asarray(value)
     if np.iscomplexobj(array):
-        imaginary = float(np.max(np.abs(array.imag), initial=0.0))
-        largest = float(np.max(np.abs(array.real), initial=0.0))
+        # A complex NaN (nan + nan j, what arithmetic on a complex NaN gives) is read as NaN.
+        imaginary_parts = np.where(np.isnan(array.real) & np.isnan(array.imag), 0.0, array.imag)
+        imaginary = float(np.max(np.abs(imaginary_parts), initial=0.0))
+        largest = float(np.max(np.abs(np.where(np.isfinite(array.real), array.real, 0.0)), initial=0.0))
         if not imaginary <= IMAGINARY_ROUNDING * max(largest, 1.0):
             raise AssertionError(f"{what}: is complex, with imaginary parts up to {imaginary:.3g}; the answer is "
                                  "real")
-        print(f"note: {what} is complex, with imaginary parts of at most {imaginary:.1e} (rounding); the check "
-              "reads its real part (np.real(...) drops them)")
+        note(f"{what} is complex, with imaginary parts of at most {imaginary:.1e} (rounding); the check reads its "
+             "real part (np.real(...) drops them)")
         array = array.real
     return np.asarray(array, dtype=float)
 
