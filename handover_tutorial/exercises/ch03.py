@@ -36,9 +36,10 @@ def check_finger_position(student: Callable | None = None, seed: int | None = No
     assert_close(value, 190.0, rtol=0, atol=1e-9, what="finger_position(20 N, 2 counts/N, 150 counts)")
     # Saturation at both ends of the Robotiq range.
     value = call_student(student, 60.0, 3.0, 150.0, what="finger_position")
-    if value is not None and np.size(value) == 1 and float(np.real(np.asarray(value))) > grip.F_CLOSED + 1e-9:
+    number = _number(value)
+    if number is not None and number > grip.F_CLOSED + 1e-9:
         raise AssertionError(
-            f"finger_position(60 N, 3 counts/N, 150 counts) = {float(np.real(np.asarray(value))):g}: the Robotiq "
+            f"finger_position(60 N, 3 counts/N, 150 counts) = {number:g}: the Robotiq "
             f"command cannot exceed full closure, {grip.F_CLOSED:g} counts. Saturate the result."
         )
     assert_close(value, grip.F_CLOSED, rtol=0, atol=1e-9, what="a command beyond full closure")
@@ -74,23 +75,16 @@ def check_finger_position(student: Callable | None = None, seed: int | None = No
     passed(f"finger_position matches the package on {n_cases + 4} cases")
 
 
-def _is_plus_infinity(value) -> bool:
-    """True for a number (a Python or numpy scalar, or a 0-d or 1-element array) that is +inf; not for text."""
+def _number(value) -> float | None:
+    """The one number an answer holds (a Python or numpy scalar, or a 0-d or 1-element array; its real part),
+    or None for anything else, text included."""
     if isinstance(value, str | bytes) or value is None:
-        return False
+        return None
     try:
         array = np.real(np.asarray(value)).astype(float)
     except (TypeError, ValueError):
-        return False
-    return array.size == 1 and bool(np.isposinf(array.reshape(())))
-
-
-def _is_zero(value) -> bool:
-    try:
-        array = np.real(np.asarray(value)).astype(float)
-        return bool(array.size == 1 and float(array.reshape(())) == 0)
-    except (TypeError, ValueError):
-        return False
+        return None
+    return float(array.reshape(())) if array.size == 1 else None
 
 
 @check
@@ -109,7 +103,7 @@ def check_release_threshold(student: Callable | None = None, seed: int | None = 
         value = call_student(student, slope, weight, f_min, pivot, what=f"release_threshold ({label})")
         expected = grip.release_threshold(slope, weight, f_min=f_min, pivot_load=pivot)
         if math.isinf(expected):
-            if not _is_plus_infinity(value):
+            if _number(value) != math.inf:
                 raise AssertionError(f"{label}: with m = 0 the fingers never move, whatever the person carries; "
                                      f"return math.inf, got {value!r}")
             return
@@ -117,7 +111,7 @@ def check_release_threshold(student: Callable | None = None, seed: int | None = 
             assert_close(value, expected, rtol=1e-6, atol=1e-9, what=f"{label}: the person's force F_h in N")
         except AssertionError as error:
             plain_unsaturated = f_min + slope * weight < grip.F_CLOSED <= f_min + slope * (weight - pivot)
-            if plain_unsaturated and _is_zero(value):
+            if plain_unsaturated and _number(value) == 0:
                 raise AssertionError(
                     f"{error}. With the pivot the command at F_h = 0 is f_min + m (W − F_pivot) = "
                     f"{f_min + slope * (weight - pivot):.1f} counts, saturated: the fingers wait until the person's "
@@ -168,7 +162,7 @@ def check_calibrate(student: Callable | None = None, seed: int | None = None, n_
         assert_close(f_min, f_min_ref, rtol=1e-6, atol=1e-7, what=f"{label} (W = {weight:.2f} N): f_min in counts")
         assert_close(pivot, pivot_ref, rtol=1e-6, atol=1e-7, what=f"{label} (W = {weight:.2f} N): F_pivot in N")
         # (Both are numbers now; an imaginary part of rounding was noted above.)
-        f_min, pivot = (float(np.real(np.asarray(v)).reshape(())) for v in (f_min, pivot))
+        f_min, pivot = _number(f_min), _number(pivot)
         for slope, fraction in statements:
             opens = grip.release_threshold(slope, weight, f_min=f_min, pivot_load=pivot)
             if abs(opens - fraction * weight) > 1e-6 * weight:
