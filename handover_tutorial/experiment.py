@@ -393,8 +393,9 @@ def run_experiment(
 ) -> dict:
     """Run ``n_trials`` learning trials (seeds seed, seed+1, ...) and summarise them (see :func:`summarize`).
 
-    n_updates: H, the policy updates of each trial; None takes ``settings.n_updates`` (10, the paper's, without
-    settings), and a number replaces it. settings: the loop's other settings (the paper's by default).
+    n_updates: H, the policy updates of each trial; None takes ``settings.n_updates`` (10 without settings: the
+    paper does not say how many it ran), and a number replaces it. settings: the loop's other settings (the
+    paper's by default).
     executor: any concurrent.futures.Executor (a process pool, or a cluster's) to run the trials in parallel.
     Each trial is submitted as one picklable call that writes its own files to ``out_dir`` (made absolute here),
     so the executor's workers must see the same file system. When a trial raises, the trials not yet started

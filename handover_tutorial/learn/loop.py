@@ -55,7 +55,7 @@ ARTIFICIAL_REWARDS = {
 class LoopSettings:
     """The paper's settings (Sec. 4.1): L = 40 before the first update, then L = 10; Q = 500; ε = 0.75."""
 
-    n_updates: int = 10  # H
+    n_updates: int = 10  # H: the paper does not say how many updates it ran
     first_batch: int = 40  # L before the first update
     batch: int = 10  # L before every later update
     n_artificial: int = 500  # Q
