@@ -208,13 +208,14 @@ def _duration(seconds: float) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m handover_tutorial.book OUTDIR [--chapters ...] [--test-mode] [--workers N]
     [--no-html] [--notebooks DIR]``."""
-    from handover_tutorial.cli import OneLineErrorParser
+    from handover_tutorial.cli import WORKERS_MAX, OneLineErrorParser, integers_up_to
 
     parser = OneLineErrorParser(prog="python -m handover_tutorial.book", description=__doc__.split("\n")[0])
     parser.add_argument("outdir", help="where the HTML pages and executed notebooks go")
     parser.add_argument("--chapters", nargs="+", default=None, help="chapter folders, e.g. 07_creps")
     parser.add_argument("--test-mode", action="store_true", help="short settings (HANDOVER_TUTORIAL_TEST=1)")
-    parser.add_argument("--workers", type=int, default=1, help="chapters executed side by side")
+    parser.add_argument("--workers", type=integers_up_to(WORKERS_MAX), default=1,
+                        help=f"chapters executed side by side, 1 to {WORKERS_MAX} (1)")
     parser.add_argument("--no-html", action="store_true", help="write only the executed notebooks")
     parser.add_argument("--notebooks", default=None, metavar="DIR",
                         help="the folder of the chapter folders (default: notebooks/ beside the package)")

@@ -19,7 +19,7 @@ from handover_tutorial import params as P
 from handover_tutorial.arithmetic import describe as describe_arithmetic
 from handover_tutorial.feedback.rater import RATER_DESCRIPTIONS, RATER_KINDS
 from handover_tutorial.feedback.records import IMPLIED_PREFERENCES_DESCRIPTION
-from handover_tutorial.files import cannot_write_in
+from handover_tutorial.files import cannot_write_in, file_in_the_way, os_error_text
 from handover_tutorial.learn.loop import ARTIFICIAL_REWARDS, LoopSettings, fewest_artificial_samples
 from handover_tutorial.sim.bullet import FaultyPyBullet  # no PyBullet import: that waits for a command
 
@@ -42,27 +42,42 @@ def _speed(text: str) -> float:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def _integer_at_least(text: str, minimum: int) -> int:
+#: The largest seed the command line takes (numpy's generators take any integer >= 0; a file name of a trial's
+#: seed stays short).
+SEED_MAX = 2**63 - 1
+#: The command line's upper bounds of learn's counts (the Python API takes any). They keep a typo (an extra
+#: digit or three) from asking for more memory than the machine has, or more time than anyone would wait.
+TRIALS_MAX, UPDATES_MAX, BATCH_MAX, SAMPLES_MAX, EVALUATION_MAX, WORKERS_MAX = (10_000, 1_000, 5_000, 100_000,
+                                                                                10_000, 256)
+#: The most episodes one trial may rate, E = first batch + batch × (updates − 1): the GP's matrices grow as E²
+#: (200 MB each at 5000) and its fits as E³.
+EPISODES_MAX = 5_000
+
+
+def _integer_in(text: str, minimum: int, maximum: int) -> int:
+    allowed = f"an integer from {minimum} to {maximum}"
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < minimum:
-        raise argparse.ArgumentTypeError(f"{value} must be at least {minimum}")
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer; give {allowed}") from None
+    if not minimum <= value <= maximum:
+        raise argparse.ArgumentTypeError(f"{value} is outside the allowed range: give {allowed}")
     return value
 
 
-def _positive_int(text: str) -> int:
-    return _integer_at_least(text, 1)
+def integers_up_to(maximum: int, minimum: int = 1):
+    """An argparse type for an integer in [minimum, maximum], whose errors name that range."""
+    return lambda text: _integer_in(text, minimum, maximum)
 
 
-def _count(text: str) -> int:
-    return _integer_at_least(text, 0)
+def _seed(text: str) -> int:
+    return _integer_in(text, 0, SEED_MAX)
 
 
 def _samples(text: str) -> int:
     # The policy over the 7 parameters and the hand speed (LearningLoop refuses fewer).
-    return _integer_at_least(text, fewest_artificial_samples(P.DIM, 1))
+    return _integer_in(text, fewest_artificial_samples(P.DIM, 1), SAMPLES_MAX)
+
 
 
 def _positive_float(text: str) -> float:
@@ -86,12 +101,19 @@ def _gif_file(text: str) -> str:
     path = pathlib.Path(text)
     if not text.strip() or path.suffix.lower() != ".gif":
         raise argparse.ArgumentTypeError(f"{text!r} is not a .gif file name, e.g. --gif handover.gif")
-    if path.is_dir() or text.endswith(("/", os.sep)):
-        raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name, e.g. {path / 'handover.gif'}")
-    parent = path.parent
-    if not parent.is_dir():
-        raise argparse.ArgumentTypeError(f"the folder {str(parent)!r} of {text!r} does not exist")
-    error = cannot_write_in(parent)  # a folder that exists but takes no new file is found out now too
+    try:
+        if path.is_dir() or text.endswith(("/", os.sep)):
+            raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name, e.g. "
+                                             f"{path / 'handover.gif'}")
+        parent = path.parent
+        blocking = file_in_the_way(parent)
+        if blocking is not None:
+            raise argparse.ArgumentTypeError(f"cannot write {text!r}: {str(blocking)!r} is a file, not a folder")
+        if not parent.is_dir():
+            raise argparse.ArgumentTypeError(f"the folder {str(parent)!r} of {text!r} does not exist")
+        error = cannot_write_in(parent)  # a folder that exists but takes no new file is found out now too
+    except OSError as error:  # a name too long for the file system, say
+        raise argparse.ArgumentTypeError(f"cannot write {text!r}: {error.strerror or error}") from None
     if error is not None:
         raise argparse.ArgumentTypeError(f"cannot write {text!r}: {error.strerror or error}")
     return text
@@ -111,6 +133,12 @@ class OneLineErrorParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
     def parse_args(self, args=None, namespace=None):
+        args = list(sys.argv[1:] if args is None else args)
+        known = [option for action in self._actions for option in action.option_strings]
+        first = args[0].split("=")[0] if args else ""
+        if first.startswith("-") and not any(option.startswith(first) for option in known):  # (abbreviations too)
+            # argparse would only say that the command is missing
+            self.error(f"unrecognized arguments: {args[0]} (a command comes first: episode or learn)")
         # Options the subcommand does not know are found by the top parser: name the subcommand's help there.
         parsed, extra = self.parse_known_args(args, namespace)
         if extra:
@@ -149,8 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     episode.add_argument("--speed", type=_speed, default=0.5,
                          help="the person's hand speed in m/s (0.1-1.0; default 0.5)")
-    episode.add_argument("--seed", type=_count, default=0,
-                         help="random seed of the episode, an integer >= 0 (default 0)")
+    episode.add_argument("--seed", type=_seed, default=0,
+                         help=f"random seed of the episode, an integer from 0 to {SEED_MAX} (default 0)")
     episode.add_argument(
         "--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
         help="override one parameter in the paper's units, e.g. --param stiffness_y=600 (repeatable)",
@@ -166,20 +194,23 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run learning trials of the paper's experiment with the simulated rater and write "
         "summary.json, the feedback logs and the figures to --out.",
     )
-    learn.add_argument("--trials", type=_positive_int, default=5, help="independent learning trials (5)")
-    learn.add_argument("--updates", type=_positive_int, default=paper.n_updates,
-                       help=f"policy updates H per trial ({paper.n_updates})")
+    learn.add_argument("--trials", type=integers_up_to(TRIALS_MAX), default=5,
+                       help=f"independent learning trials, 1 to {TRIALS_MAX} (5)")
+    learn.add_argument("--updates", type=integers_up_to(UPDATES_MAX), default=paper.n_updates,
+                       help=f"policy updates H per trial, 1 to {UPDATES_MAX} ({paper.n_updates})")
     learn.add_argument("--out", type=_folder, default="runs/paper", help="output folder (default runs/paper)")
-    learn.add_argument("--workers", type=_positive_int, default=1, help="trials run in parallel processes (1)")
-    learn.add_argument("--seed", type=_count, default=0,
-                       help="base seed, an integer >= 0; trial k uses seed + k (default 0)")
-    learn.add_argument("--first-batch", type=_positive_int, default=paper.first_batch,
-                       help=f"episodes L before the first update (the paper's {paper.first_batch})")
-    learn.add_argument("--batch", type=_positive_int, default=paper.batch,
-                       help=f"episodes L before each later update ({paper.batch})")
+    learn.add_argument("--workers", type=integers_up_to(WORKERS_MAX), default=1,
+                       help=f"trials run in parallel processes, 1 to {WORKERS_MAX} (1)")
+    learn.add_argument("--seed", type=_seed, default=0,
+                       help=f"base seed, an integer from 0 to {SEED_MAX}; trial k uses seed + k (default 0)")
+    learn.add_argument("--first-batch", type=integers_up_to(BATCH_MAX), default=paper.first_batch,
+                       help=f"episodes L before the first update, 1 to {BATCH_MAX} (the paper's "
+                            f"{paper.first_batch})")
+    learn.add_argument("--batch", type=integers_up_to(BATCH_MAX), default=paper.batch,
+                       help=f"episodes L before each later update, 1 to {BATCH_MAX} ({paper.batch})")
     learn.add_argument("--samples", type=_samples, default=paper.n_artificial,
-                       help=f"artificial samples Q per C-REPS update, at least {fewest_artificial_samples(P.DIM, 1)} "
-                            f"(the paper's {paper.n_artificial})")
+                       help=f"artificial samples Q per C-REPS update, {fewest_artificial_samples(P.DIM, 1)} to "
+                            f"{SAMPLES_MAX} (the paper's {paper.n_artificial})")
     learn.add_argument("--epsilon", type=_positive_float, default=paper.epsilon,
                        help=f"the KL bound of each C-REPS update in nats, > 0 and below ln Q (the paper's "
                             f"{paper.epsilon:g})")
@@ -197,9 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--artificial-rewards", choices=tuple(ARTIFICIAL_REWARDS), default="mean",
                        help="; ".join(f"{kind}: {text}" for kind, text in ARTIFICIAL_REWARDS.items())
                        + " (default mean)")
-    learn.add_argument("--eval-episodes", type=_count, default=P.EVALUATION_EPISODES,
+    learn.add_argument("--eval-episodes", type=integers_up_to(EVALUATION_MAX, minimum=0), default=P.EVALUATION_EPISODES,
                        help="unrated episodes that measure the initial and each learned policy's true quality "
-                            f"after learning ({P.EVALUATION_EPISODES}; 0 skips it)")
+                            f"after learning, 0 to {EVALUATION_MAX} ({P.EVALUATION_EPISODES}; 0 skips it)")
     learn.add_argument("--resume", action="store_true",
                        help="reuse the trials (and the initial policy's evaluation) that an earlier run with the same "
                             "settings finished in --out, for example one that was interrupted, and run only the rest")
@@ -213,14 +244,21 @@ def _episode(args: argparse.Namespace) -> int:
         omega = P.validate(P.as_array(overrides))
     except ValueError as error:
         raise UserError(str(error)) from None
+    # PyBullet's banner would come before every line this command prints on stderr, an error's included.
+    from handover_tutorial.sim import bullet
+
+    bullet.import_pybullet_quietly()
     if args.gui:
         from handover_tutorial.sim.world import check_display
 
         try:
             check_display()
         except RuntimeError:
-            raise UserError("--gui needs a display, and DISPLAY is not set: run without --gui, or write a "
-                            "replay with --gif FILE") from None
+            display = os.environ.get("DISPLAY")
+            why = (f"DISPLAY={display} takes no window (no X server answers there)" if display
+                   else "DISPLAY is not set")
+            raise UserError(f"--gui needs a display, and {why}: run without --gui, or write a replay with "
+                            "--gif FILE") from None
     from handover_tutorial.sim.episode import run_episode  # after validation: a mistake costs no PyBullet start
 
     episode = run_episode(omega, args.speed, seed=args.seed, gui=args.gui)
@@ -268,6 +306,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except FaultyPyBullet as error:  # an installed PyBullet that would simulate wrong: what to install, in one line
         print(f"error: {error}", file=sys.stderr)
+        return 1
+    except OSError as error:  # the machine's part (a full disk, a file taken away), not the user's: one line too
+        print(f"error: {os_error_text(error)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as stop:  # a Ctrl-C, or learn's SIGTERM (learn_command.Terminated)
         print(getattr(stop, "message", "interrupted"), file=sys.stderr)

@@ -18,6 +18,7 @@ either way, so the summary is too.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -218,10 +219,26 @@ def one_trial(
         if not running.exists() or running.stat().st_ino != os.fstat(own.fileno()).st_ino:
             raise RuntimeError(f"{running} is no longer this trial's feedback log: another run writing to {out_dir} "
                                "replaced it, so this trial is not kept; run it again, one run per folder")
+        # The kept result first, with its log's fingerprint, then the log: a result that cannot be written (a full
+        # disk) leaves the earlier trial and its log as they were, and a log that is not the one its result was
+        # written with is found out on --resume (finished_results).
+        if kept_with is not None:
+            _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), kept_with, result.to_dict(),
+                  feedback_log=log_fingerprint(running))
     os.replace(running, log_path)
-    if kept_with is not None:
-        _keep(pathlib.Path(out_dir) / TRIAL_FILE.format(seed=seed), kept_with, result.to_dict())
     return result
+
+
+def log_fingerprint(path) -> dict:
+    """The size and SHA-256 of a feedback log, which its kept trial records (a log replaced or cut short after
+    the trial was kept no longer matches)."""
+    digest = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 16), b""):
+            digest.update(block)
+            size += len(block)
+    return {"bytes": size, "sha256": digest.hexdigest()}
 
 
 def _one_trial(seed, settings, log, runner, progress_queue, rater, evaluation_episodes, initial_std) -> TrialResult:
@@ -261,9 +278,12 @@ def made_with(settings: LoopSettings, rater: str = "noisy", person: str = "varie
                                   "initial_std": initial_std}))
 
 
-def _keep(path: pathlib.Path, record: dict, content: dict) -> None:
+def _keep(path: pathlib.Path, record: dict, content: dict, feedback_log: dict | None = None) -> None:
     # Written whole or not at all: a run stopped mid-write leaves no half file behind.
-    text = json.dumps({"made_with": record, "result": content})
+    kept = {"made_with": record, "result": content}
+    if feedback_log is not None:
+        kept["feedback_log"] = feedback_log
+    text = json.dumps(kept)
     write_whole(path, lambda part: part.write_text(text, encoding="utf-8"))
 
 
@@ -276,7 +296,7 @@ def _with_later_defaults(kept):
     return {**defaults, **kept, "settings": {**defaults["settings"], **kept["settings"]}}
 
 
-def _read_kept(path: pathlib.Path, record: dict):
+def _read_kept(path: pathlib.Path, record: dict, log: pathlib.Path | None = None):
     if not path.exists():
         return None
     try:
@@ -284,6 +304,9 @@ def _read_kept(path: pathlib.Path, record: dict):
         kept, content = data["made_with"], data["result"]
         if not (isinstance(kept, dict) and isinstance(content, dict)):
             raise TypeError("its record or its result is not a JSON object")
+        fingerprint = data.get("feedback_log")  # absent in trials kept before the package recorded it
+        if fingerprint is not None and not isinstance(fingerprint, dict):
+            raise TypeError("its feedback_log entry is not a JSON object")
     except (OSError, ValueError, KeyError, TypeError) as error:
         why = f"it has no {error.args[0]!r} entry" if isinstance(error, KeyError) else str(error)
         raise ValueError(f"cannot reuse {path}: it is not a result this package kept ({why}); delete it, or "
@@ -293,6 +316,14 @@ def _read_kept(path: pathlib.Path, record: dict):
         raise ValueError(f"cannot reuse {path}: it was made with other settings "
                          f"({describe_differences(kept, record)}); choose another output folder, or run without "
                          "resume to replace it")
+    if log is not None and fingerprint is not None and log.exists():
+        found = log_fingerprint(log)
+        if found != fingerprint:
+            why = (f"it has {found['bytes']} bytes, the trial's log had {fingerprint.get('bytes')!r}"
+                   if found["bytes"] != fingerprint.get("bytes") else "its content differs from the trial's log")
+            raise ValueError(f"cannot reuse {path}: {log} is not the feedback log this trial wrote ({why}: cut "
+                             "short, edited, or written by another run); run without resume to run it again, or "
+                             "move the two files away")
     return content
 
 
@@ -348,14 +379,15 @@ def trials_without_log(out_dir, seeds) -> list[int]:
 def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResult], dict | None]:
     """What ``out_dir`` keeps from an earlier run made with ``record`` (:func:`made_with`): the finished trials
     among ``seeds``, by seed, and the initial policy's evaluation (None when not kept or not asked for). A kept
-    result made with other settings, or a file that is not one, raises ValueError naming the file (and the
-    settings that differ); nothing is changed or deleted. A trial whose feedback log is missing
+    result made with other settings, a file that is not one, or a kept trial beside a feedback log that is not
+    the one it wrote (cut short, or another run's) raises ValueError naming the file (and the settings that
+    differ); nothing is changed or deleted. A trial whose feedback log is missing
     (:func:`trials_without_log`) is not reused: it runs again, which writes its log and the same result."""
     out_dir = pathlib.Path(out_dir)
     trials = {}
     for seed in seeds:
         path = out_dir / TRIAL_FILE.format(seed=seed)
-        content = _read_kept(path, record)
+        content = _read_kept(path, record, log=out_dir / FEEDBACK_FILE.format(seed=seed))
         if content is None or seed in trials_without_log(out_dir, [seed]):
             continue
         try:

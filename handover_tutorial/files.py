@@ -1,13 +1,15 @@
 """Four file-system rules the package keeps wherever it writes: a file is written whole or not at all, a path
 that cannot be a folder is named before anything is written, and so is a folder that takes no new file; and
-one run at a time writes to an output folder."""
+one run at a time writes to an output folder, its worker processes included (they end with the run)."""
 
 from __future__ import annotations
 
 import os
 import pathlib
+import signal
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -38,6 +40,12 @@ def cannot_write_in(folder: str | os.PathLike) -> OSError | None:
             return None
     except OSError as error:
         return error
+
+
+def os_error_text(error: OSError) -> str:
+    """What went wrong and with which file, in one line: "No space left on device: runs/paper/summary.json"."""
+    text = error.strerror or str(error)
+    return f"{text}: {error.filename}" if error.filename else text
 
 
 def write_whole(path: str | os.PathLike, write: Callable[[pathlib.Path], object]) -> None:
@@ -108,3 +116,30 @@ def only_writer(folder: str | os.PathLike) -> Iterator[None]:
                 del _held[key]
     finally:
         os.close(fd)  # releases the lock
+
+
+def end_with_parent(parent: int, period: float = 0.5) -> None:
+    """Make this process end itself once its parent process ``parent`` (a pid) is gone.
+
+    A run's worker processes (and the manager of its progress queue) outlive a run that is killed outright
+    (``kill -9``, the kernel's out-of-memory killer), which can release neither the folder it holds
+    (:func:`only_writer`) nor its workers: they would go on writing trials to a folder that a new run may
+    already hold. A daemon thread looks every ``period`` seconds whether the process has another parent (an
+    orphan is adopted by another process) and then ends it at once, as a kill would: each kept file is written
+    whole, so nothing half-written stays behind. Call it first thing in the child (a pool's initializer).
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="end-with-parent", daemon=True).start()
+
+
+def start_worker(sigint_handler, parent: int) -> None:
+    """A run's worker process starts with SIGINT set to ``sigint_handler`` and ends with its ``parent``
+    (:func:`end_with_parent`). Kept in this small module so that a worker sets both before it imports numpy or
+    PyBullet (a spawned worker imports the module of its initializer first)."""
+    signal.signal(signal.SIGINT, sigint_handler)
+    end_with_parent(parent)

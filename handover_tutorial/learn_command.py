@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import os
 import pathlib
 import queue as queue_module
 import signal
@@ -18,6 +19,7 @@ import sys
 import threading
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.managers import SyncManager
 
 from handover_tutorial.experiment import (
     FEEDBACK_FILE,
@@ -31,13 +33,29 @@ from handover_tutorial.experiment import (
     run_experiment,
     trials_without_log,
 )
-from handover_tutorial.files import FolderInUse, cannot_write_in, file_in_the_way, only_writer, write_whole
+from handover_tutorial.files import (
+    FolderInUse,
+    cannot_write_in,
+    end_with_parent,
+    file_in_the_way,
+    only_writer,
+    os_error_text,
+    start_worker,
+    write_whole,
+)
 from handover_tutorial.learn.loop import LoopSettings
 
 
 def _unusable_folder(out: pathlib.Path, seeds: list[int]) -> str | None:
     """Why the command line cannot write the results of trials ``seeds`` to ``out`` (created if missing), or None
     if it can."""
+    try:
+        return _folder_problem(out, seeds)
+    except OSError as error:  # a name too long for the file system, say
+        return f"cannot use {out} as the output folder: {error.strerror or error}"
+
+
+def _folder_problem(out: pathlib.Path, seeds: list[int]) -> str | None:
     blocking = file_in_the_way(out)
     if blocking is not None:
         return f"cannot write to {out}: {blocking} is a file, not a folder"
@@ -116,6 +134,8 @@ class _InterruptFlag:
 
 def main(args: argparse.Namespace) -> int:
     """``python -m handover_tutorial learn``: run, write summary.json, logs and figures, print the table."""
+    from handover_tutorial.cli import EPISODES_MAX
+
     try:  # settings that do not go together (an --epsilon the --samples cannot reach): one line, nothing written
         settings = LoopSettings(n_updates=args.updates, first_batch=args.first_batch, batch=args.batch,
                                 n_artificial=args.samples, epsilon=args.epsilon,
@@ -123,6 +143,11 @@ def main(args: argparse.Namespace) -> int:
                                 artificial_rewards=args.artificial_rewards)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
+        return 2
+    if settings.total_episodes > EPISODES_MAX:
+        print(f"error: --first-batch {settings.first_batch}, --batch {settings.batch} and --updates "
+              f"{settings.n_updates} make E = {settings.total_episodes} episodes per trial; the command line takes "
+              f"at most {EPISODES_MAX} (the GP's matrices grow as E², its fits as E³)", file=sys.stderr)
         return 2
     out = pathlib.Path(args.out)
     problem = _unusable_folder(out, [args.seed + k for k in range(args.trials)])
@@ -135,14 +160,27 @@ def main(args: argparse.Namespace) -> int:
     except FolderInUse as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # a full disk, a folder taken away: one line, and what is kept stays kept
+        notes = "".join(f"; {note}" for note in getattr(error, "__notes__", ()))
+        print(f"error: {os_error_text(error)}{notes}; every file kept in {out}/ is whole, and the same command "
+              "with --resume goes on from the trials finished there", file=sys.stderr)
+        return 1
 
 
 def _run(args: argparse.Namespace, out: pathlib.Path, settings: LoopSettings) -> int:
+    # A SIGTERM from here to the end, the summary and the figures included, stops the run as a Ctrl-C does.
+    with _InterruptFlag() as interrupted:
+        return _run_held(args, out, settings, interrupted)
+
+
+def _run_held(args: argparse.Namespace, out: pathlib.Path, settings: LoopSettings, interrupted) -> int:
     from tqdm import tqdm
 
-    from handover_tutorial.sim.bullet import check_joint_reaction_forces
+    from handover_tutorial.sim import bullet
 
-    check_joint_reaction_forces()  # here, before a pool starts whose every trial would fail with it
+    # PyBullet's banner would come before every line this command prints on stderr, an error's included.
+    bullet.import_pybullet_quietly()
+    bullet.check_joint_reaction_forces()  # here, before a pool starts whose every trial would fail with it
 
     n_eval = args.eval_episodes
     seeds = [args.seed + k for k in range(args.trials)]
@@ -177,15 +215,18 @@ def _run(args: argparse.Namespace, out: pathlib.Path, settings: LoopSettings) ->
     context = multiprocessing.get_context("spawn")
     # A terminal's Ctrl-C reaches the workers too. SIGINT's default action ends a worker at once, without the
     # traceback of a KeyboardInterrupt; what it had finished is kept (each kept file is written whole, and a
-    # trial's log grows under a temporary name). signal.signal itself is the pool's initializer, so that a
-    # worker sets it before it imports anything of the package; where this process ignores SIGINT (a job
-    # started in the background), the workers ignore it too.
+    # trial's log grows under a temporary name). The pool's initializer (files.start_worker, in a module that
+    # imports neither numpy nor PyBullet) sets it before the worker imports the rest of the package; where this
+    # process ignores SIGINT (a job started in the background), the workers ignore it too. The workers and the
+    # manager of the progress queue end themselves when this process is killed outright (kill -9), which
+    # releases the folder's lock but cannot stop them (files.end_with_parent).
     ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    interrupted = _InterruptFlag()
+    manager = SyncManager(ctx=context)
+    manager.start(end_with_parent, (os.getpid(),))
     try:
-        with (interrupted, context.Manager() as manager,
-              ProcessPoolExecutor(args.workers, mp_context=context, initializer=signal.signal,
-                                  initargs=(signal.SIGINT, signal.SIG_IGN if ignored else signal.SIG_DFL)) as executor,
+        with (manager,
+              ProcessPoolExecutor(args.workers, mp_context=context, initializer=start_worker,
+                                  initargs=(signal.SIG_IGN if ignored else signal.SIG_DFL, os.getpid())) as executor,
               ThreadPoolExecutor(1) as background):
             try:
                 queue = manager.Queue()

@@ -65,8 +65,11 @@ def test_param_override_reaches_the_simulation():
         (["--param", "d_min=500", "--param", "d_max=400"], ["d_min = 500", "d_max = 400"]),
         (["--param", "stiffnes_y=400"], ["unknown parameter 'stiffnes_y'", "stiffness_y"]),
         (["--param", "stiffness_y"], ["NAME=VALUE"]),
-        (["--seed", "-5"], ["--seed", "-5 must be at least 0"]),
-        (["--seed", "1.5"], ["--seed", "'1.5' is not an integer"]),
+        (["--seed", "-5"], ["--seed", "-5 is outside the allowed range: give an integer from 0 to 922337203685477"]),
+        (["--seed", "1.5"], ["--seed", "'1.5' is not an integer; give an integer from 0 to"]),
+        (["--seed", "9" * 30], ["--seed", "is outside the allowed range"]),
+        (["--gif", f"{__file__}/x.gif"], [f"{__file__}' is a file, not a folder"]),
+        (["--gif", "a" * 300 + ".gif"], ["File name too long"]),
         (["--bogus"], ["unrecognized arguments: --bogus", "(see python -m handover_tutorial episode --help)"]),
     ],
 )
@@ -93,6 +96,30 @@ def test_gui_without_a_display_is_one_line_and_status_2():
                             text=True, timeout=600, env=env)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "error: --gui needs a display, and DISPLAY is not set" in result.stderr and result.stdout == ""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the window needs X on Linux only")
+def test_gui_on_a_display_that_takes_no_window_is_one_line_and_status_2():
+    # A DISPLAY left behind by a closed session: PyBullet's window would end the process (a notebook's kernel)
+    # with its own words on stderr.
+    from handover_tutorial.sim.world import x_display_opens
+
+    if x_display_opens(":987") is not False:
+        pytest.skip("needs Xlib and no X server on display :987")
+    result = subprocess.run([sys.executable, "-m", "handover_tutorial", "episode", "--gui"], capture_output=True,
+                            text=True, timeout=600, env={**os.environ, "DISPLAY": ":987"})
+    assert result.returncode == 2 and result.stdout == "", result.stderr
+    assert result.stderr.strip().splitlines() == [
+        "error: --gui needs a display, and DISPLAY=:987 takes no window (no X server answers there): run without "
+        "--gui, or write a replay with --gif FILE"]
+
+
+def test_an_unknown_option_before_the_command_is_named():
+    result = run_cli("--bogus", "episode")
+    assert result.returncode == 2 and result.stdout == ""
+    assert result.stderr.strip().splitlines() == [
+        "python -m handover_tutorial: error: unrecognized arguments: --bogus (a command comes first: episode or "
+        "learn) (see python -m handover_tutorial --help)"]
 
 
 def test_gif_replay_is_written(tmp_path):
@@ -325,7 +352,7 @@ QUICK = ("--updates", "1", "--first-batch", "3", "--samples", "20", "--eval-epis
 
 def test_learn_refuses_bad_numbers(tmp_path):
     result = run_cli("learn", *QUICK, "--trials", "0", "--out", str(tmp_path / "run"))
-    assert result.returncode == 2 and "at least 1" in result.stderr and "Traceback" not in result.stderr
+    assert result.returncode == 2 and "from 1 to 10000" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "run").exists()
 
 
@@ -337,10 +364,17 @@ def test_learn_refuses_bad_numbers(tmp_path):
     (["--person", "tall"], "invalid choice: 'tall'"),
     (["--initial-std", "wide"], "invalid choice: 'wide'"),
     (["--artificial-rewards", "median"], "invalid choice: 'median'"),
-    (["--eval-episodes", "-1"], "-1 must be at least 0"),
-    (["--eval-episodes", "many"], "'many' is not an integer"),
-    (["--seed", "-3"], "argument --seed: -3 must be at least 0"),
-    (["--samples", "8"], "argument --samples: 8 must be at least 9"),
+    (["--eval-episodes", "-1"], "-1 is outside the allowed range: give an integer from 0 to 10000"),
+    (["--eval-episodes", "many"], "'many' is not an integer; give an integer from 0 to 10000"),
+    (["--seed", "-3"], "argument --seed: -3 is outside the allowed range: give an integer from 0 to"),
+    (["--samples", "8"], "argument --samples: 8 is outside the allowed range: give an integer from 9 to 100000"),
+    # Upper bounds: a typo's extra digits would ask for more memory than a machine has (it ran out before).
+    (["--trials", "100000000"], "argument --trials: 100000000 is outside the allowed range: give an integer from 1 "
+                                "to 10000"),
+    (["--samples", "1e3"], "argument --samples: '1e3' is not an integer; give an integer from 9 to 100000"),
+    (["--updates", "1000", "--batch", "100"], "--first-batch 3, --batch 100 and --updates 1000 make E = 99903 "
+                                              "episodes per trial; the command line takes at most 5000"),
+    (["--out", "a" * 300], "as the output folder: File name too long"),
     (["--epsilon", "7"], "epsilon = 7.0 must be below ln Q = ln 20 = 2.99573"),  # QUICK's 20 samples
     (["--out", " "], "argument --out: an empty name; give the folder to write to"),
 ])
@@ -373,3 +407,83 @@ def test_learn_refuses_a_folder_another_run_is_writing_to(tmp_path):
         holder.kill()
         holder.communicate(timeout=30)
     assert sorted(p.name for p in out.iterdir()) == [".handover_tutorial.lock"]
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGXFSZ"), reason="a file size limit (RLIMIT_FSIZE) is POSIX")
+def test_a_disk_that_takes_no_more_is_one_line_and_keeps_the_trials_whole(tmp_path):
+    # A file size limit makes each write beyond 60 kB fail as a full disk would: the kept trial, its log and the
+    # summary fit, the figures do not.
+    import resource
+
+    def limited():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write then raises, as on a full disk
+        resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
+
+    out = tmp_path / "run"
+    result = subprocess.run([sys.executable, "-m", "handover_tutorial", "learn", *QUICK, "--out", str(out)],
+                            capture_output=True, text=True, timeout=600, preexec_fn=limited)
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        f"error: File too large; every file kept in {out}/ is whole, and the same command with --resume goes on "
+        "from the trials finished there"]
+    kept = json.loads((out / "trial_seed0.json").read_text(encoding="utf-8"))
+    assert kept["feedback_log"]["bytes"] == (out / "feedback_seed0.jsonl").stat().st_size
+    assert json.loads((out / "summary.json").read_text(encoding="utf-8"))["trials"][0]["seed"] == 0
+    assert not list(out.glob("*.part"))  # the figure that did not fit left no half file
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGTERM to itself is POSIX")
+def test_sigterm_while_the_figures_are_written_stops_with_terminated(tmp_path):
+    # After the trials the command line still writes the summary and the figures; a `kill` then ended it
+    # silently (status -15), where a Ctrl-C said "interrupted". The trials are left out here (a stand-in
+    # summary), and the figures send the signal.
+    script = (
+        "import os, signal, sys, time\n"
+        "from handover_tutorial import cli, learn_command, plots\n"
+        "learn_command.run_experiment = lambda *a, **k: {'trials': []}\n"
+        "learn_command.example_handovers = lambda summary: None\n"
+        "def killed_half_way(*a, **k):\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)\n"
+        "    time.sleep(30)\n"
+        "    print('SIGTERM did not stop the figures')\n"
+        "plots.save_experiment_figures = killed_half_way\n"
+        f"sys.exit(cli.main(['learn', *{list(QUICK)!r}, '--out', sys.argv[1]]))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script, str(tmp_path / "run")], capture_output=True, text=True,
+                            timeout=600)
+    assert result.returncode == 143 and result.stderr.strip().splitlines() == ["terminated"], result.stderr
+    assert result.stdout == ""
+    assert json.loads((tmp_path / "run" / "summary.json").read_text(encoding="utf-8")) == {"trials": []}
+
+
+def _children(pid):
+    """Every child process of ``pid`` (Linux's /proc)."""
+    found = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if int(stat.read_text(encoding="utf-8").rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(stat.parent.name))
+        except (OSError, ValueError, IndexError):
+            continue
+    return found
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self/maps").is_file(), reason="finds the workers through Linux's /proc")
+def test_the_workers_of_a_run_killed_outright_end_with_it(tmp_path):
+    # kill -9 (or the out-of-memory killer) releases the folder's lock but can stop no worker: they went on with
+    # their trials, writing into a folder that the next run could already hold.
+    out = tmp_path / "run"
+    with _stopped_at_the_end(_learn_in_its_second_trial(out), group=True) as proc:
+        workers = _simulating_children(proc.pid)
+        children = _children(proc.pid)
+        assert len(workers) == 1 and len(children) >= 3, children  # the worker, the queue's manager, the tracker
+        proc.kill()
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 60
+        while any(pathlib.Path(f"/proc/{child}").exists() for child in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [child for child in children if pathlib.Path(f"/proc/{child}").exists()]
+        for child in left:  # so that a failure leaves nothing running
+            os.kill(child, signal.SIGKILL)
+    assert left == []
+    assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()

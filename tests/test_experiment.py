@@ -637,3 +637,47 @@ def test_the_table_of_one_update_does_not_call_the_initial_policy_learned():
     assert "learned policy evaluated better than the initial one" in table
     assert "after learning, of 1: learned policy evaluated" in table
     assert "one update" not in format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))
+
+
+def test_a_kept_trial_beside_a_log_it_did_not_write_is_refused_on_resume(tmp_path):
+    kept = {"settings": SHORT, "out_dir": str(tmp_path)}
+    run_experiment(1, 3, seed=5, runner=synthetic_handover, **kept)
+    log, trial = tmp_path / "feedback_seed5.jsonl", tmp_path / "trial_seed5.json"
+    assert json.loads(trial.read_text(encoding="utf-8"))["feedback_log"] == experiment.log_fingerprint(log)
+    original, kept_trial = log.read_bytes(), trial.read_bytes()
+    # A log cut short (a copy that stopped half-way), and one with the same length but another content.
+    for spoilt, why in ((original[:len(original) // 2], f"it has {len(original) // 2} bytes, the trial's log had "
+                                                          f"{len(original)}"),
+                        (original.replace(b'"context":0.', b'"context":1.', 1), "its content differs")):
+        assert spoilt != original
+        log.write_bytes(spoilt)
+        with pytest.raises(ValueError, match=f"trial_seed5.json: .*feedback_seed5.jsonl is not the feedback log "
+                                             f"this trial wrote \\({re.escape(why)}"):
+            run_experiment(1, 3, seed=5, runner=synthetic_handover, resume=True, **kept)
+        assert log.read_bytes() == spoilt and trial.read_bytes() == kept_trial  # nothing overwritten
+    log.write_bytes(original)
+    assert finished_results(tmp_path, [5], made_with(SHORT))[0][5].seed == 5
+    # A trial kept before the package recorded its log's fingerprint is reused as before.
+    older = json.loads(kept_trial)
+    del older["feedback_log"]
+    trial.write_text(json.dumps(older), encoding="utf-8")
+    log.write_bytes(original[:100])
+    assert finished_results(tmp_path, [5], made_with(SHORT))[0][5].seed == 5
+
+
+def test_a_trial_whose_result_cannot_be_written_leaves_the_earlier_trial_and_log(tmp_path, monkeypatch):
+    # A full disk while the result is written: the earlier run's trial and its log stay together, as they were.
+    kept = {"settings": SHORT, "out_dir": str(tmp_path)}
+    run_experiment(1, 3, seed=5, runner=synthetic_handover, **kept)
+    before = {name: (tmp_path / name).read_bytes() for name in ("trial_seed5.json", "feedback_seed5.jsonl")}
+
+    def full(path, *args, **kwargs):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(experiment, "_keep", full)
+    with pytest.raises(OSError, match="No space left"):
+        run_experiment(1, 3, seed=5, runner=synthetic_handover, out_dir=str(tmp_path),
+                       settings=replace(SHORT, epsilon=1.5))
+    assert {name: (tmp_path / name).read_bytes() for name in before} == before
+    monkeypatch.undo()
+    assert finished_results(tmp_path, [5], made_with(SHORT))[0][5].seed == 5

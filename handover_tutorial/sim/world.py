@@ -42,13 +42,46 @@ def check_display() -> None:
 
     On Linux PyBullet's window needs an X display. Without one (a headless server, a remote Jupyter kernel)
     ``p.connect(p.GUI)`` ends the whole process, a notebook's kernel included, instead of raising; so ask
-    first: RuntimeError when ``DISPLAY`` is not set. Other systems open their window without X.
+    first: RuntimeError when ``DISPLAY`` is not set, or when it names a display that takes no client (an X
+    server that has gone, a forwarded display whose connection closed), asked through Xlib's ``XOpenDisplay``
+    as PyBullet's window would. Other systems open their window without X.
     """
-    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+    if not sys.platform.startswith("linux"):
+        return
+    display = os.environ.get("DISPLAY")
+    if not display:
         raise RuntimeError(
             "gui=True needs a display, and DISPLAY is not set (a machine without a screen, or a remote "
             "kernel): run without the window (gui=False) and look at rendered frames or a GIF replay instead"
         )
+    if x_display_opens(display) is False:
+        raise RuntimeError(
+            f"gui=True needs a display, and DISPLAY={display} takes no window (no X server answers there): "
+            "start one, or run without the window (gui=False) and look at rendered frames or a GIF replay instead"
+        )
+
+
+def x_display_opens(display: str) -> bool | None:
+    """Whether the X display ``display`` (say ":0") accepts a client, asked with Xlib's ``XOpenDisplay``; None
+    when Xlib cannot be loaded, so that nothing is refused on a guess."""
+    import ctypes
+    import ctypes.util
+
+    library = ctypes.util.find_library("X11")
+    if library is None:
+        return None
+    try:
+        x11 = ctypes.CDLL(library)
+    except OSError:
+        return None
+    x11.XOpenDisplay.restype = ctypes.c_void_p
+    x11.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    connection = x11.XOpenDisplay(display.encode())
+    if not connection:
+        return False
+    x11.XCloseDisplay(connection)
+    return True
 
 
 class World:
