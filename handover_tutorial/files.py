@@ -124,9 +124,10 @@ def end_with_parent(parent: int, period: float = 0.5) -> None:
     A run's worker processes (and the manager of its progress queue) outlive a run that is killed outright
     (``kill -9``, the kernel's out-of-memory killer), which can release neither the folder it holds
     (:func:`only_writer`) nor its workers: they would go on writing trials to a folder that a new run may
-    already hold. A daemon thread looks every ``period`` seconds whether the process has another parent (an
-    orphan is adopted by another process) and then ends it at once, as a kill would: each kept file is written
-    whole, so nothing half-written stays behind. Call it first thing in the child (a pool's initializer).
+    already hold. A daemon thread looks every ``period`` seconds whether the process has another parent (on
+    POSIX an orphan is adopted by another process; Windows keeps the dead parent's pid, so there it never
+    fires) and then ends it at once, as a kill would: each kept file is written whole, so nothing half-written
+    stays behind. Call it first thing in the child (a pool's initializer).
     """
 
     def watch() -> None:

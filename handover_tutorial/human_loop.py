@@ -29,7 +29,7 @@ import numpy as np
 
 from handover_tutorial import TEST_MODE, params
 from handover_tutorial.experiment import gp_inputs
-from handover_tutorial.feedback.log import FeedbackLog, LoggedEpisode
+from handover_tutorial.feedback.log import FeedbackLog, LoggedEpisode, OtherMetadata
 from handover_tutorial.feedback.records import Preference, Rating, Record, Same, Skip
 from handover_tutorial.learn.loop import LearningLoop, LoopSettings, UpdateRecord
 from handover_tutorial.learn.policy import LinearGaussianPolicy
@@ -147,7 +147,7 @@ class HumanLoopSession:
         metadata = {"session": "human_loop", "seed": self.seed, "settings": asdict(self.settings)}
         try:
             self.log = FeedbackLog(log_path, metadata=metadata)
-        except ValueError as exc:
+        except OtherMetadata as exc:  # (a damaged line says what it says: the seed is not the problem there)
             raise ValueError(
                 f"{exc}. Resume with the seed and settings stored in the log, or choose another "
                 "log_path to start afresh"
@@ -213,8 +213,10 @@ class HumanLoopSession:
     # -- resuming --------------------------------------------------------------------------------------------
     def _replay(self) -> int:
         """Feed the logged episodes and answers into the loop in the order they happened; returns how many
-        episodes were restored. Updates happen where they happened live: once a batch is complete and its last
-        episode answered, before the next episode is drawn."""
+        episodes were restored. Updates happen where they happened live: once a batch is complete, with the
+        answers that the log holds before the next episode (the update came before that episode was drawn).
+        An answer logged later, about an earlier episode (``rate()`` on the log by hand), counts from where it
+        stands, as it would have live: it does not change an update that came before it."""
         episodes = self.log.episodes
         ids = [e.episode_id for e in episodes]
         if ids != list(range(len(ids))):
@@ -222,19 +224,21 @@ class HumanLoopSession:
                 f"{self.log.path} holds episodes {ids[:10]}...; a session log numbers its episodes "
                 "0, 1, 2, ... in order"
             )
-        pending = list(self.log.feedback)
-        for k, logged in enumerate(episodes):
+        pending: list[Record] = []
+        for entry in self.log.entries:
+            if not isinstance(entry, LoggedEpisode):
+                pending.append(entry)
+                continue
             if self.loop.batch_complete:
-                before = [r for r in pending if answered_episode(r) < k]
-                pending = [r for r in pending if answered_episode(r) >= k]
-                self._take(before)
+                self._take(pending)
+                pending = []
                 self.loop.update()
                 if self.loop.done:
                     raise ValueError(
                         f"{self.log.path} holds {len(episodes)} episodes, more than the "
                         f"{self.total_episodes} these settings run"
                     )
-            self.loop.restore_episode([logged.context], logged.omega_array)
+            self.loop.restore_episode([entry.context], entry.omega_array)
         self._take(pending)
         self._update_if_due()
         return len(episodes)

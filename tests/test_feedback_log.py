@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from handover_tutorial import params
-from handover_tutorial.feedback.log import FeedbackLog
+from handover_tutorial.feedback.log import FeedbackLog, describe_differences
 from handover_tutorial.feedback.records import Preference, Rating, Same, Skip
 from handover_tutorial.sim.record import Metrics
 
@@ -375,3 +375,40 @@ def test_two_sessions_that_start_one_log_at_the_same_moment(tmp_path, monkeypatc
         with pytest.raises(ValueError, match="started at the same moment by another process, with other metadata"):
             FeedbackLog(path, metadata={"seed": 4})
         assert json.loads(path.read_text(encoding="utf-8"))["metadata"] == {"seed": 5}
+
+
+def test_a_log_that_starts_with_a_blank_line_takes_its_header_and_reads_back(tmp_path):
+    # `echo > log.jsonl` makes a file of one blank line: the header then stood on line 2 and the log could not
+    # be opened again, with every answer after it.
+    path = tmp_path / "log.jsonl"
+    path.write_text("\n", encoding="utf-8")
+    log = FeedbackLog(path, metadata={"seed": 3})
+    log.add_episode(0, 0.5, params.INITIAL_MEAN)
+    log.append(Rating(0, 7))
+    again = FeedbackLog(path, metadata={"seed": 3})
+    assert again.metadata == {"seed": 3} and again.feedback == (Rating(0, 7),)
+    assert [type(e).__name__ for e in again.entries] == ["LoggedEpisode", "Rating"]
+    # A header after an entry is still refused, naming the line.
+    path.write_text(path.read_text(encoding="utf-8") + path.read_text(encoding="utf-8").splitlines()[1] + "\n",
+                    encoding="utf-8")
+    with pytest.raises(ValueError, match="line 5 is corrupt .*a header is allowed on the first line only"):
+        FeedbackLog(path)
+
+
+def test_metadata_that_differs_by_a_missing_entry_says_which(tmp_path):
+    path = tmp_path / "log.jsonl"
+    FeedbackLog(path, metadata={"seed": 3, "settings": {"batch": 2, "note": None}})
+    with pytest.raises(ValueError, match=r"other metadata: note None in the log, missing now$"):
+        FeedbackLog(path, metadata={"seed": 3, "settings": {"batch": 2}})
+    assert describe_differences({"a": {"n": 1}, "b": {"n": 1}}, {"a": {"n": 1}, "b": {"n": 2}}) == \
+        "b.n 1 there, 2 now"
+
+
+@pytest.mark.parametrize("episode_id", [True, 1.0, [1], 2**63])
+def test_an_id_that_is_no_episode_id_is_refused_by_name(tmp_path, episode_id):
+    log = FeedbackLog(tmp_path / "log.jsonl")
+    log.add_episode(1, 0.5, params.INITIAL_MEAN)
+    with pytest.raises(ValueError, match="episode_id = .* (is not an episode id|is too large)"):
+        log.episode(episode_id)
+    with pytest.raises(ValueError, match="(is not an episode id|is too large)"):
+        log.add_episode(episode_id, 0.5, params.INITIAL_MEAN)

@@ -445,3 +445,41 @@ def test_the_status_line_counts_comparisons_of_every_kind(tmp_path):
     session.answer(preference="same")  # SETTINGS.first_batch = 3: the first update follows
     assert "update 1 of 3" in panel.status.value
     assert panel.status.value.endswith("(this batch: 1 rating, 2 comparisons)</div>")
+
+
+def test_a_late_answer_about_an_earlier_episode_counts_where_it_stands_on_resume(tmp_path):
+    # rate() on the log by hand after update 1 (about episode 0): resumed, it must not change update 1, which
+    # drew the episodes after it, but count from where it stands, as the live session would have.
+    from handover_tutorial.feedback.widgets import rate
+
+    sessions = {}
+    for name, late in (("late.jsonl", True), ("plain.jsonl", False)):
+        live = make(tmp_path, name)
+        for step in range(SETTINGS.first_batch):
+            toy_answer(live, step)
+        if late:
+            rate(live.log, 0, rating=1)
+        resumed = make(tmp_path, name)
+        assert resumed.loop.history[0].policy_after == live.loop.history[0].policy_after  # update 1 as it was
+        for step in (3, 4):
+            toy_answer(resumed, step)
+        assert len(resumed.history) == 2
+        sessions[name] = resumed
+    # The late answer went into update 2.
+    assert not same_policy(sessions["late.jsonl"].policy, sessions["plain.jsonl"].policy)
+
+
+def test_a_rating_and_a_comparison_of_one_answer_reach_the_log_in_one_write(tmp_path, monkeypatch):
+    session = make(tmp_path)
+    toy_answer(session, 0)
+    writes = []
+    original = FeedbackLog._write
+
+    def counted(self, *entries):
+        writes.append(len(entries))
+        return original(self, *entries)
+
+    monkeypatch.setattr(FeedbackLog, "_write", counted)
+    session.answer(rating=4, preference="worse")
+    assert writes[0] == 2  # both records in the first write, before the next episode's
+    assert [type(r).__name__ for r in FeedbackLog(session.log.path).feedback[-2:]] == ["Rating", "Preference"]

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -124,3 +125,16 @@ def test_gp_data_refuses_a_bare_record_and_a_switch_given_as_text():
         to_gp_data([Rating(0, 5)], [0], implied_preferences="no")
     with pytest.raises(ValueError, match="episode_ids = 3 must be a list of episode ids"):
         to_gp_data([Rating(0, 5)], 3)
+
+
+@pytest.mark.parametrize(("call", "words"), [
+    (lambda: implied_preferences_from_ratings([Rating(0, 5), Rating(1, 5)], min_gap=0),
+     "min_gap = 0 must be an integer >= 1 (two equal ratings imply no preference)"),
+    (lambda: implied_preferences_from_ratings([Rating(0, 5)], min_gap="2"), "min_gap = '2' must be an integer"),
+    (lambda: implied_preferences_from_ratings([Rating(0, 5), Skip(1)]), "Skip(episode_id=1) is not a Rating"),
+    (lambda: record_from_dict({"kind": ["rating"]}), "unknown feedback kind ['rating']"),
+    (lambda: to_gp_data(5, [0]), "records = 5 must be a list of feedback records"),
+])
+def test_input_of_the_wrong_type_is_refused_by_name(call, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        call()

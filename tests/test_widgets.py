@@ -280,6 +280,8 @@ def test_rate_writes_what_it_returns(two_logged):
         ({"rating": float("nan")}, "nan"),
         ({"rating": True}, "True"),
         ({"preference": "much better", "previous_id": 0}, "much better"),
+        ({"preference": ["better"], "previous_id": 0}, r"\['better'\] is not one of"),
+        ({"preference": "better", "previous_id": [0]}, r"\[0\] is not an episode id"),
         ({"preference": "better"}, "previous_id"),
         ({"preference": "better", "previous_id": 1}, "itself"),
         ({"preference": "worse", "previous_id": 5}, "5"),

@@ -31,7 +31,7 @@ import dataclasses
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -122,16 +122,37 @@ def _encode(entry: dict) -> bytes:
     )
 
 
+class _Missing:
+    def __repr__(self) -> str:
+        return "missing"
+
+
+_MISSING = _Missing()
+
+
 def describe_differences(stored: Mapping, wanted: Mapping, where: str = "there") -> str:
     """What two records of settings differ in, one level of nesting deep: "seed 0 in the log, 1 now, ..."
-    (``where`` names the stored one)."""
-    flat: dict[str, dict[str, object]] = {}
+    (``where`` names the stored one). An entry is named by its own key, or by "outer.key" where two nested
+    records share that key; an entry that one of them lacks reads "missing"."""
+    flat: dict[tuple[str | None, str], dict[str, object]] = {}
     for source, record in (("stored", stored), ("wanted", wanted)):
         for key, value in record.items():
-            for name, v in (value.items() if isinstance(value, dict) else [(key, value)]):
-                flat.setdefault(name, {})[source] = v
-    return ", ".join(f"{name} {v.get('stored')!r} {where}, {v.get('wanted')!r} now"
-                     for name, v in flat.items() if v.get("stored") != v.get("wanted"))
+            for outer, name, v in ([(key, n, x) for n, x in value.items()] if isinstance(value, dict)
+                                   else [(None, key, value)]):
+                flat.setdefault((outer, name), {})[source] = v
+    names = [name for _, name in flat]
+    parts = []
+    for (outer, name), v in flat.items():
+        there, now = v.get("stored", _MISSING), v.get("wanted", _MISSING)
+        if there is now or (there is not _MISSING and now is not _MISSING and there == now):
+            continue
+        label = f"{outer}.{name}" if outer is not None and names.count(name) > 1 else name
+        parts.append(f"{label} {there!r} {where}, {now!r} now")
+    return ", ".join(parts)
+
+
+class OtherMetadata(ValueError):
+    """The log was started with other metadata (another session's seed or settings) than the ones asked for."""
 
 
 class FeedbackLog:
@@ -139,7 +160,8 @@ class FeedbackLog:
 
     path: the file; created (with its folder) when missing if ``create`` is True, else FileNotFoundError.
     metadata: for a new or empty file, written as the header line (e.g. the seed and settings of the session);
-        for an existing log it must equal the stored header's metadata, or ValueError.
+        for an existing log it must equal the stored header's metadata, or :class:`OtherMetadata` (a
+        ValueError).
 
     After opening, ``recovered_torn_line`` is True when a torn last line was cut away; ``torn_bytes`` holds
     the bytes of the torn line. A log that cannot be mended (a read-only file) is read all the same, without
@@ -168,7 +190,7 @@ class FeedbackLog:
             wanted = _json_ready(dict(metadata), "metadata")
             if self._metadata is None:
                 if self._episodes or self._feedback:
-                    raise ValueError(
+                    raise OtherMetadata(
                         f"{self.path} already has entries but no header; metadata can only be "
                         "written as the first line of a new log"
                     )
@@ -178,11 +200,11 @@ class FeedbackLog:
                 except RuntimeError:  # another process started this log at the same moment: read what it wrote
                     self._reload()
                     if self._metadata != wanted:
-                        raise ValueError(
+                        raise OtherMetadata(
                             f"{self.path} was started at the same moment by another process, with other metadata: "
                             f"{describe_differences(self._metadata or {}, wanted, 'in the log')}") from None
             elif wanted != self._metadata:
-                raise ValueError(f"{self.path} was started with other metadata: "
+                raise OtherMetadata(f"{self.path} was started with other metadata: "
                                  f"{describe_differences(self._metadata, wanted, 'in the log')}")
 
     # -- reading ---------------------------------------------------------------------------------------------
@@ -196,6 +218,7 @@ class FeedbackLog:
         self._episodes: dict[int, LoggedEpisode] = {}
         self._episode_lines: dict[int, int] = {}
         self._feedback: list[Record] = []
+        self._entries: list[LoggedEpisode | Record] = []  # both, in the file's order
         self._size = 0  # the file's length as this object last read or wrote it
 
     def _reload(self) -> None:
@@ -246,6 +269,7 @@ class FeedbackLog:
             if not torn:
                 # The whole entry reached the disk but its newline did not: keep it and finish the line.
                 lines.append(tail)
+        first = True  # the header may stand on the first line that is not blank
         for number, line in enumerate(lines, start=1):
             if not line.strip():
                 continue  # a blank line carries nothing
@@ -253,7 +277,8 @@ class FeedbackLog:
                 entry = json.loads(line)
                 if not isinstance(entry, dict):
                     raise ValueError(f"expected a JSON object, got {type(entry).__name__}")
-                self._ingest(entry, first=number == 1, number=number)
+                self._ingest(entry, first=first, number=number)
+                first = False
             except (ValueError, TypeError, KeyError) as exc:
                 raise ValueError(
                     f"{self.path}: line {number} is corrupt ({exc}); the log was left as it is"
@@ -272,7 +297,7 @@ class FeedbackLog:
         kind = entry.get("kind")
         if kind == "header":
             if not first:
-                raise ValueError("a header is allowed on the first line only")
+                raise ValueError("a header is allowed on the first line only (blank lines before it aside)")
             if entry.get("format") != FORMAT or entry.get("version") != VERSION:
                 raise ValueError(f"not a {FORMAT} version {VERSION} header: {entry!r}")
             metadata = entry.get("metadata") or {}
@@ -294,10 +319,12 @@ class FeedbackLog:
                     "written to this log at once, so the answers to that id cannot be told apart")
             self._episodes[episode.episode_id] = episode
             self._episode_lines[episode.episode_id] = number
+            self._entries.append(episode)
         elif isinstance(kind, str) and kind in KINDS:
             record = record_from_dict(entry)
             self._check_refers_to_logged(record)
             self._feedback.append(record)
+            self._entries.append(record)
         else:
             raise ValueError(f"unknown kind {kind!r}; the kinds are: header, episode, {', '.join(KINDS)}")
 
@@ -318,8 +345,14 @@ class FeedbackLog:
         """The feedback records, in the order they were given."""
         return tuple(self._feedback)
 
+    @property
+    def entries(self) -> tuple[LoggedEpisode | Record, ...]:
+        """The episodes and the feedback records together, in the order the log holds them."""
+        return tuple(self._entries)
+
     def episode(self, episode_id: int) -> LoggedEpisode:
-        """The logged episode with this id; ValueError when there is none."""
+        """The logged episode with this id; ValueError when there is none (or when it is no id: True, 1.0)."""
+        episode_id = _episode_id("episode_id", episode_id)
         if episode_id not in self._episodes:
             raise ValueError(f"episode {episode_id!r} is not in the log; logged ids: {self._id_summary()}")
         return self._episodes[episode_id]
@@ -369,20 +402,32 @@ class FeedbackLog:
             )
         self._write(episode.to_dict())
         self._episodes[episode.episode_id] = episode
+        self._entries.append(episode)
         return episode
 
     def append(self, record: Record) -> None:
         """Log one feedback record; it must refer to logged episodes (else ValueError, file untouched)."""
-        if not is_record(record):
-            raise ValueError(
-                f"{record!r} is not a feedback record; expected one of Rating, Preference, Same, Skip"
-            )
-        # Its own checks once more (a rating in 1-10, no self-preference), for a record whose fields were set
-        # around them: what the log holds must read back as valid records.
-        record = dataclasses.replace(record)
-        self._check_refers_to_logged(record)
-        self._write(record_to_dict(record))
-        self._feedback.append(record)
+        self.append_all([record])
+
+    def append_all(self, records: Sequence[Record]) -> None:
+        """Log the records of one answer (a rating and a preference, say) in one write call, so that a process
+        that dies cannot leave one of them without the other. Each must refer to logged episodes; on a
+        ValueError nothing is written."""
+        checked = []
+        for record in records:
+            if not is_record(record):
+                raise ValueError(
+                    f"{record!r} is not a feedback record; expected one of Rating, Preference, Same, Skip"
+                )
+            # Its own checks once more (a rating in 1-10, no self-preference), for a record whose fields were
+            # set around them: what the log holds must read back as valid records.
+            record = dataclasses.replace(record)
+            self._check_refers_to_logged(record)
+            checked.append(record)
+        if checked:
+            self._write(*(record_to_dict(record) for record in checked))
+            self._feedback.extend(checked)
+            self._entries.extend(checked)
 
     def _make_episode(self, episode_id, context, omega, metrics, extra) -> LoggedEpisode:
         episode_id = _episode_id("episode_id", episode_id)
@@ -423,13 +468,13 @@ class FeedbackLog:
             return "none"
         return ", ".join(map(str, ids)) if len(ids) <= 10 else f"{ids[0]}..{ids[-1]} ({len(ids)} episodes)"
 
-    def _write(self, entry: dict) -> None:
+    def _write(self, *entries: dict) -> None:
         if self.unrepaired is not None:
             reason = f"{self.unrepaired}; make the file writable and open the log again, which mends the line"
             error = OSError(f"cannot write to {self.path}: {reason}. Nothing was written")
             error.strerror = reason  # what the rating panel shows beside the log's name
             raise error
-        data = _encode(entry)
+        data = b"".join(_encode(entry) for entry in entries)  # one write for the records of one answer
         # O_APPEND makes every write land at the current end of the file, so two writers never mix their bytes;
         # the size check refuses to write after someone else did. O_BINARY (Windows only): without it each "\n"
         # would reach the file as "\r\n", and the size check would refuse the second record.

@@ -20,12 +20,18 @@ RATING_MIN = 1
 RATING_MAX = 10
 
 
+#: The largest episode id (numpy's int64).
+EPISODE_ID_MAX = 2**63 - 1
+
+
 def _episode_id(field_name: str, value: object) -> int:
     """Check an episode id: a non-negative integer (bool is rejected: True is not an episode)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ValueError(f"{field_name} = {value!r} is not an episode id; an id is a non-negative integer")
     if value < 0:
         raise ValueError(f"{field_name} = {value!r} is negative; an episode id is a non-negative integer")
+    if value > EPISODE_ID_MAX:  # the GP's and the log's arrays of ids are 64-bit
+        raise ValueError(f"{field_name} = {value!r} is too large; an episode id is at most {EPISODE_ID_MAX}")
     return int(value)
 
 
@@ -148,7 +154,7 @@ def record_from_dict(data: Mapping) -> Record:
     if not isinstance(data, Mapping):
         raise ValueError(f"a feedback record is a mapping with a 'kind' field, got {data!r}")
     kind = data.get("kind")
-    if kind not in _KINDS:
+    if not isinstance(kind, str) or kind not in _KINDS:
         raise ValueError(f"unknown feedback kind {kind!r}; the kinds are: {', '.join(KINDS)}")
     expected = set(_FIELDS[kind])
     given = set(data) - {"kind"}
@@ -169,6 +175,12 @@ def implied_preferences_from_ratings(ratings: Sequence[Rating], *, min_gap: int 
     ``min_gap`` points (default 2, i.e. "more than one point", as the authors' code does), the higher-rated
     episode is preferred over the lower-rated one. Two ratings of the same episode imply nothing.
     """
+    if isinstance(min_gap, bool) or not isinstance(min_gap, numbers.Integral) or min_gap < 1:
+        raise ValueError(f"min_gap = {min_gap!r} must be an integer >= 1 (two equal ratings imply no preference)")
+    ratings = list(ratings)
+    for r in ratings:
+        if not isinstance(r, Rating):
+            raise ValueError(f"{r!r} is not a Rating; implied preferences come from ratings only")
     implied = []
     for a, b in combinations(ratings, 2):
         if a.episode_id == b.episode_id or abs(a.value - b.value) < min_gap:
@@ -206,7 +218,10 @@ def to_gp_data(
     if len(row) != len(ids):
         duplicates = sorted({i for i in ids if ids.count(i) > 1})
         raise ValueError(f"episode_ids must be distinct; repeated: {duplicates}")
-    records = list(records)
+    try:
+        records = list(records)
+    except TypeError:
+        raise ValueError(f"records = {records!r} must be a list of feedback records") from None
     for r in records:
         if not is_record(r):
             raise ValueError(_not_a_record(r))

@@ -95,7 +95,7 @@ def rate(
     if rating is not None:
         records.append(Rating(episode_id, rating))
     if preference is not None:
-        if preference not in PREFERENCES:
+        if not isinstance(preference, str) or preference not in PREFERENCES:
             raise ValueError(f"preference = {preference!r} is not one of {', '.join(map(repr, PREFERENCES))}")
         if previous_id is None:
             raise ValueError(
@@ -109,8 +109,7 @@ def rate(
             records.append(Preference(better=previous_id, worse=episode_id))
         else:
             records.append(Same(first=previous_id, second=episode_id))
-    for record in records:
-        log.append(record)
+    log.append_all(records)  # one write: a rating and a preference of one answer reach the log together
     return records
 
 
