@@ -769,23 +769,27 @@ def format_table(summary: dict) -> str:
     ours_shift = shift_in_initial_std(summary["learned_mean"], summary["learned_A"], speed)
     paper_shift = shift_in_initial_std(summary["paper"]["learned_mean"], summary["paper"]["learned_A"], speed)
     for k, p in enumerate(P.PARAMETERS):
+        # "~": the paper's words ("almost 100 N/m lower"), not a figure it gives
+        paper_a = ("~" if p.name in P.PAPER_LEARNED_APPROXIMATE else "") + f"{summary['paper']['learned_mean'][k]:.2f}"
         lines.append(
-            f"{'  ' + p.name + ' [' + p.unit + ']':<26}{summary['learned_mean'][k]:>9.2f}"
-            f"{summary['paper']['learned_mean'][k]:>9.2f}{P.INITIAL_MEAN[k]:>9.2f} "
+            f"{'  ' + p.name + ' [' + p.unit + ']':<26}{summary['learned_mean'][k]:>9.2f}{paper_a:>9}"
+            f"{P.INITIAL_MEAN[k]:>9.2f} "
             f"{summary['learned_A'][k]:>12.2f}{summary['paper']['learned_A'][k]:>9.2f}"
             f"  ours {ours_shift[k]:+5.1f}, paper {paper_shift[k]:+5.1f}"
         )
     n = summary["settings"]["trials"]
+    seeds = [t["seed"] for t in summary["trials"]]
     if not one_update:
         lines.append(f"expected latent reward rose in every one of {n} trials: "
-                     + _yes_or_count([t["expected_reward"] for t in summary["trials"]]))
+                     + _yes_or_count([t["expected_reward"] for t in summary["trials"]], seeds))
     if has_truth and not one_update:
         lines.append(f"true quality rose in every one of {n} trials: "
-                     + _yes_or_count([t["true_quality"] for t in summary["trials"]]))
+                     + _yes_or_count([t["true_quality"] for t in summary["trials"]], seeds))
     if evaluation:
         start = evaluation["initial_policy"]["mean"]
         lines.append(f"learned policy evaluated better than the initial one in every one of {n} trials: "
-                     + _yes_or_count([[start, t["learned_policy_evaluation"]["mean"]] for t in summary["trials"]]))
+                     + _yes_or_count([[start, t["learned_policy_evaluation"]["mean"]] for t in summary["trials"]],
+                                     seeds))
     goal = summary.get("goal")
     if goal:
         counts = [("GP estimate", None if one_update else goal["expected_reward"]),
@@ -806,14 +810,21 @@ def _first_to_last(curve) -> str:
     return f"{curve[0]:.2f} -> {curve[-1]:.2f}"
 
 
-def _yes_or_count(curves) -> str:
-    rose = sum(c[-1] > c[0] for c in curves)
-    return "yes" if rose == len(curves) else f"no ({rose} of {len(curves)})"
+def _yes_or_count(curves, seeds) -> str:
+    rises = [c[-1] - c[0] for c in curves]
+    rose = sum(rise > 0 for rise in rises)
+    if rose < len(curves):
+        return f"no ({rose} of {len(curves)})"
+    # A rise within a batch's reading error is a yes too: the least of them says how close it came.
+    least = int(np.argmin(rises))
+    by = f"{rises[least]:+.2f}" if rises[least] >= 0.005 else "less than +0.01"
+    return f"yes (least in trial {seeds[least]}: {by})" if len(curves) > 1 else f"yes ({by})"
 
 
 def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: float = 0.9, seed: int = 0):
-    """A static and a dynamic handover with the initial and the learned policy means (the paper's force
-    figures compare such pairs)."""
+    """A static and a dynamic handover with the initial policy's mean and the learned one (the paper's force
+    figures compare such pairs). The learned policy is the trials' mean a + A s (``learned_mean``,
+    ``learned_A``), which no single trial learned when there are several: its labels say so."""
     from handover_tutorial.sim.episode import run_episode
 
     learned_a = np.asarray(summary["learned_mean"])
@@ -823,5 +834,7 @@ def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: 
     for label, speed in (("static", static_speed), ("dynamic", dynamic_speed)):
         examples[f"initial, {label}"] = run_episode(P.INITIAL_MEAN, speed, seed=seed, person=person)
         omega = P.clip_to_bounds(learned_a + learned_A * speed)
-        examples[f"learned, {label}"] = run_episode(omega, speed, seed=seed, person=person)
+        n = len(summary.get("trials", ()))
+        learned = "learned" if n <= 1 else f"learned (mean of {n} trials)"
+        examples[f"{learned}, {label}"] = run_episode(omega, speed, seed=seed, person=person)
     return examples

@@ -43,7 +43,8 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("stiffness_z", "N/m", "N/m", 1.0, 275.0, 50.0, 50.0, 500.0, 0.0, 5000.0, False,
               "translational stiffness along z of the hand frame"),
     Parameter("finger_slope", "counts/N", "counts/N", 1.0, 2.5, 0.5, 0.0, 7.0, 0.0, 50.0, True,
-              "slope m of the finger-position law f_pos = f_min + m·F_l (Robotiq counts per newton)"),
+              "slope m of the finger-position law f_pos = f_min + m·F_l (Robotiq counts per newton; the paper "
+              "writes 1/N, its finger positions being counts without a unit)"),
     Parameter("d_min", "mm", "m", 1e-3, 200.0, 50.0, 100.0, 300.0, 0.0, 1500.0, False,
               "below this hand distance vision is ignored and the hand's motion is extrapolated"),
     Parameter("d_max", "mm", "m", 1e-3, 600.0, 150.0, 300.0, 800.0, 0.0, 1500.0, False,

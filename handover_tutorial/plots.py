@@ -93,7 +93,8 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
     if evaluation:
         # The initial policy ran the first batch; the learned one would run the batch after the last update.
         # Bars: ±1.96 standard errors of the initial policy's episodes; the learned policies' 95% band over the
-        # trials, or with one trial its own episodes' ±1.96 standard errors.
+        # trials, or with one trial its own episodes' ±1.96 standard errors. The learned bar stands at the E of
+        # the batch that would come next.
         initial = evaluation["initial_policy"]
         learned = [t["learned_policy_evaluation"] for t in trials]
         after = E[-1] + summary.get("settings", {}).get("batch", 0)
@@ -102,11 +103,14 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
         if len(learned) == 1:
             mean = np.array([learned[0]["mean"]])
             yerr = [[1.96 * (learned[0].get("sem") or 0.0)]]
+            learned_bar = "±1.96 s.e."
         else:
             mean, low, high = confidence_band(np.array([[e["mean"]] for e in learned]))
             yerr = np.vstack([mean - low, high - mean])  # (2, 1): numpy before 2.4 warns on a list of arrays
+            learned_bar = "95% band over the trials"
         ax.errorbar([after], mean, yerr=yerr, fmt="s", color=COLORS["evaluation"], ms=5, capsize=3,
-                    label=f"true quality on {evaluation['n_episodes']} unrated episodes: initial, learned")
+                    label=f"true quality on {evaluation['n_episodes']} unrated episodes:\n"
+                          f"initial policy ±1.96 s.e., learned {learned_bar}")
     if paper:
         initial_level = summary.get("paper", {}).get("initial_reward", PAPER_INITIAL_REWARD)
         final_level = summary.get("paper", {}).get("final_reward", PAPER_FINAL_REWARD)
@@ -116,7 +120,8 @@ def learning_curve(summary: Mapping, ax=None, *, paper: bool = True):
     ax.set_ylabel("reward (1-10)")
     ax.set_title("learning in one trial" if len(trials) == 1 else
                  f"learning over {len(trials)} trials, mean and 95% band")
-    ax.legend(loc="best", fontsize=8)
+    # Below the axes: inside, it hid the ends of the bands wherever it stood.
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=8, ncol=2, frameon=False)
     return ax.figure
 
 
@@ -198,7 +203,7 @@ def handover_forces(episodes: Mapping[str, object], fig=None, *, window: float =
         fig = plt.figure(figsize=(3.2 * max(len(labels), 1), 5))
     # One force scale and one rate scale for all columns, so that static and dynamic, initial and learned
     # compare at a glance (the paper: dynamic forces and jerks are "significantly higher").
-    axes = fig.subplots(2, max(len(labels), 1), squeeze=False, sharey="row")
+    axes = fig.subplots(2, max(len(labels), 1), squeeze=False, sharey="row", sharex="col")  # force above its rate
     for k, label in enumerate(labels):
         ep = episodes[label]
         time, force = np.asarray(ep.time), np.asarray(ep.wrist_force)

@@ -179,6 +179,14 @@ def test_the_table_shows_every_trial_and_how_far_the_policy_moved():
     verdict = "yes" if rose == 3 else f"no ({rose} of 3)"
     assert f"true quality rose in every one of 3 trials: {verdict}" in table
     assert summary["true_quality_improved_in_every_trial"] == (rose == 3)
+    # A yes says how close the closest trial came (a batch reads its policy with an error of about 0.2-0.3).
+    rises = {t["seed"]: t["expected_reward"][-1] - t["expected_reward"][0] for t in summary["trials"]}
+    if min(rises.values()) > 0:
+        least = min(rises, key=rises.get)
+        assert f"reward rose in every one of 3 trials: yes (least in trial {least}: " in table
+    # The paper gives no figure for x and z ("almost 100 N/m lower"): the table marks its 175 as approximate.
+    rows = {line.split()[0]: line for line in table.splitlines() if line.startswith("  ")}
+    assert "~175.00" in rows["stiffness_x"] and "~175.00" in rows["stiffness_z"] and "~" not in rows["stiffness_y"]
     # The shift at the middle speed is the mean policy's, in initial standard deviations.
     a, A = np.array(summary["learned_mean"]), np.array(summary["learned_A"])
     expected = (a + A * MIDDLE_SPEED - P.INITIAL_MEAN) / P.INITIAL_STD
@@ -585,6 +593,10 @@ def test_example_handovers_run_the_initial_and_the_learned_mean_at_two_speeds():
         np.testing.assert_allclose(P.as_array(episode.params), wanted)
     assert examples["learned, dynamic"].params["d_max"] == P.UPPER[P.NAMES.index("d_max")]  # 880 mm before clipping
     assert examples["learned, static"].params["finger_slope"] == 1.0
+    # Over several trials the learned policy shown is their mean, which no single trial learned: its label says so.
+    several = experiment.example_handovers({**summary, "trials": [{}] * 5}, static_speed=0.5, dynamic_speed=0.6)
+    assert list(several) == ["initial, static", "learned (mean of 5 trials), static", "initial, dynamic",
+                             "learned (mean of 5 trials), dynamic"]
 
 
 def test_an_evaluation_size_or_a_resume_switch_that_is_not_what_it_seems_is_refused(tmp_path):

@@ -44,6 +44,8 @@ def test_handover_forces_of_a_static_and_a_dynamic_handover():
     # One scale per row: the dynamic handover's larger forces show as larger.
     assert axes[0].get_ylim() == axes[1].get_ylim() and axes[2].get_ylim() == axes[3].get_ylim()
     assert axes[1].get_ylim()[1] >= episodes["dynamic"].metrics.peak_force
+    # One time axis per column: a force and its rate below it stand at the same place.
+    assert axes[0].get_xlim() == axes[2].get_xlim() and axes[1].get_xlim() == axes[3].get_xlim()
     plt.close(fig)
 
 
@@ -190,3 +192,11 @@ def test_every_series_of_the_experiment_s_figures_is_told_apart_without_colour()
     for name, fig in figures.items():
         _assert_apart_without_colour(fig, name)
         plt.close(fig)
+    # The learning curve's legend stands below its axes: inside, it hid the ends of the bands.
+    fig = plots.learning_curve(summary).figure
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    legend, frame = ax.get_legend().get_window_extent(), ax.get_window_extent()
+    assert legend.y1 <= frame.y0, (legend, frame)
+    assert any("learned 95% band over the trials" in t.get_text() for t in ax.get_legend().get_texts())
+    plt.close(fig)
