@@ -47,8 +47,9 @@ def _speed(text: str) -> float:
 SEED_MAX = 2**63 - 1
 #: The command line's upper bounds of learn's counts (the Python API takes any). They keep a typo (an extra
 #: digit or three) from asking for more memory than the machine has, or more time than anyone would wait.
-TRIALS_MAX, UPDATES_MAX, BATCH_MAX, SAMPLES_MAX, EVALUATION_MAX, WORKERS_MAX = (10_000, 1_000, 5_000, 100_000,
-                                                                                10_000, 256)
+TRIALS_MAX, UPDATES_MAX, BATCH_MAX, SAMPLES_MAX, EVALUATION_MAX = 10_000, 1_000, 5_000, 100_000, 10_000
+#: Worker processes: Windows' process pools take at most 61.
+WORKERS_MAX = 61 if sys.platform == "win32" else 256
 #: The most episodes one trial may rate, E = first batch + batch × (updates − 1): the GP's matrices grow as E²
 #: (200 MB each at 5000) and its fits as E³.
 EPISODES_MAX = 5_000
@@ -134,11 +135,13 @@ class OneLineErrorParser(argparse.ArgumentParser):
 
     def parse_args(self, args=None, namespace=None):
         args = list(sys.argv[1:] if args is None else args)
+        commands = [action for action in self._actions if isinstance(action, argparse._SubParsersAction)]
         known = [option for action in self._actions for option in action.option_strings]
         first = args[0].split("=")[0] if args else ""
-        if first.startswith("-") and not any(option.startswith(first) for option in known):  # (abbreviations too)
-            # argparse would only say that the command is missing
-            self.error(f"unrecognized arguments: {args[0]} (a command comes first: episode or learn)")
+        if commands and first.startswith("-") and not any(option.startswith(first) for option in known):
+            # argparse would only say that the command is missing (abbreviations of known options pass)
+            self.error(f"unrecognized arguments: {args[0]} (a command comes first: "
+                       f"{' or '.join(commands[0].choices)})")
         # Options the subcommand does not know are found by the top parser: name the subcommand's help there.
         parsed, extra = self.parse_known_args(args, namespace)
         if extra:

@@ -296,7 +296,7 @@ def _with_later_defaults(kept):
     return {**defaults, **kept, "settings": {**defaults["settings"], **kept["settings"]}}
 
 
-def _read_kept(path: pathlib.Path, record: dict, log: pathlib.Path | None = None):
+def _read_kept(path: pathlib.Path, record: dict):
     if not path.exists():
         return None
     try:
@@ -316,14 +316,6 @@ def _read_kept(path: pathlib.Path, record: dict, log: pathlib.Path | None = None
         raise ValueError(f"cannot reuse {path}: it was made with other settings "
                          f"({describe_differences(kept, record)}); choose another output folder, or run without "
                          "resume to replace it")
-    if log is not None and fingerprint is not None and log.exists():
-        found = log_fingerprint(log)
-        if found != fingerprint:
-            why = (f"it has {found['bytes']} bytes, the trial's log had {fingerprint.get('bytes')!r}"
-                   if found["bytes"] != fingerprint.get("bytes") else "its content differs from the trial's log")
-            raise ValueError(f"cannot reuse {path}: {log} is not the feedback log this trial wrote ({why}: cut "
-                             "short, edited, or written by another run); run without resume to run it again, or "
-                             "move the two files away")
     return content
 
 
@@ -376,19 +368,42 @@ def trials_without_log(out_dir, seeds) -> list[int]:
             and not (out_dir / FEEDBACK_FILE.format(seed=s)).exists()]
 
 
+def trials_beside_another_log(out_dir, seeds) -> dict[int, str]:
+    """The seeds among ``seeds`` whose kept trial stands beside a feedback log that is not the one it wrote, with
+    what differs: the log was cut short or edited, or another run's log stayed there (a run stopped between
+    keeping the trial and moving its log into place). Trials kept before the package recorded their log's size
+    and SHA-256 are not in it."""
+    out_dir = pathlib.Path(out_dir)
+    found = {}
+    for seed in seeds:
+        trial, log = out_dir / TRIAL_FILE.format(seed=seed), out_dir / FEEDBACK_FILE.format(seed=seed)
+        if not (trial.exists() and log.exists()):
+            continue
+        try:
+            fingerprint = json.loads(trial.read_text(encoding="utf-8")).get("feedback_log")
+        except (OSError, ValueError, AttributeError):  # a trial file that is not one: finished_results says so
+            continue
+        if isinstance(fingerprint, dict):
+            now = log_fingerprint(log)
+            if now != fingerprint:
+                found[int(seed)] = (f"{now['bytes']} bytes, the trial's log had {fingerprint.get('bytes')!r}"
+                                    if now["bytes"] != fingerprint.get("bytes") else "another content")
+    return found
+
+
 def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResult], dict | None]:
     """What ``out_dir`` keeps from an earlier run made with ``record`` (:func:`made_with`): the finished trials
     among ``seeds``, by seed, and the initial policy's evaluation (None when not kept or not asked for). A kept
-    result made with other settings, a file that is not one, or a kept trial beside a feedback log that is not
-    the one it wrote (cut short, or another run's) raises ValueError naming the file (and the settings that
-    differ); nothing is changed or deleted. A trial whose feedback log is missing
-    (:func:`trials_without_log`) is not reused: it runs again, which writes its log and the same result."""
+    result made with other settings, or a file that is not one, raises ValueError naming the file (and the
+    settings that differ); nothing is changed or deleted. A trial whose feedback log is missing
+    (:func:`trials_without_log`) or that stands beside a log it did not write (:func:`trials_beside_another_log`)
+    is not reused: it runs again, which writes its log and the same result."""
     out_dir = pathlib.Path(out_dir)
     trials = {}
     for seed in seeds:
         path = out_dir / TRIAL_FILE.format(seed=seed)
-        content = _read_kept(path, record, log=out_dir / FEEDBACK_FILE.format(seed=seed))
-        if content is None or seed in trials_without_log(out_dir, [seed]):
+        content = _read_kept(path, record)
+        if content is None or trials_without_log(out_dir, [seed]) or trials_beside_another_log(out_dir, [seed]):
             continue
         try:
             trials[int(seed)] = _checked_trial(TrialResult.from_dict(content), int(seed), record)

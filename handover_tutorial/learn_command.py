@@ -31,15 +31,17 @@ from handover_tutorial.experiment import (
     format_table,
     made_with,
     run_experiment,
+    trials_beside_another_log,
     trials_without_log,
 )
 from handover_tutorial.files import (
+    HELD_SIGNALS,
     FolderInUse,
     cannot_write_in,
-    end_with_parent,
     file_in_the_way,
     only_writer,
     os_error_text,
+    start_helper,
     start_worker,
     write_whole,
 )
@@ -208,7 +210,12 @@ def _run_held(args: argparse.Namespace, out: pathlib.Path, settings: LoopSetting
             print(f"note: {out}/ keeps the trial(s) of seed(s) {_seed_list(without_log)} without their feedback "
                   "log; they run again, which writes the log and the same result (a seed gives the same trial)",
                   file=sys.stderr)
-        if not reused:
+        beside_another_log = trials_beside_another_log(out, seeds)
+        for seed, why in beside_another_log.items():
+            print(f"note: {out}/{FEEDBACK_FILE.format(seed=seed)} is not the feedback log that trial {seed} wrote "
+                  f"({why}: cut short, edited, or another run's); the trial runs again, which writes its log and "
+                  "the same result", file=sys.stderr)
+        if not (reused or without_log or beside_another_log):
             print(f"note: --resume found no finished trial of seed(s) {_seed_list(seeds)} in {out}/ to reuse; "
                   "all of them run (stop now if the folder's name is mistyped)", file=sys.stderr)
     per_trial = settings.total_episodes + n_eval
@@ -222,7 +229,16 @@ def _run_held(args: argparse.Namespace, out: pathlib.Path, settings: LoopSetting
     # releases the folder's lock but cannot stop them (files.end_with_parent).
     ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     manager = SyncManager(ctx=context)
-    manager.start(end_with_parent, (os.getpid(),))
+    # A Ctrl-C or SIGTERM half-way through the start left a manager that nothing shut down (the run then hung
+    # at its exit): they wait until it has started, and then stop the run as usual.
+    hold = getattr(signal, "pthread_sigmask", None)
+    if hold is not None:
+        hold(signal.SIG_BLOCK, HELD_SIGNALS)
+    try:
+        manager.start(start_helper, (os.getpid(),))
+    finally:
+        if hold is not None:
+            hold(signal.SIG_UNBLOCK, HELD_SIGNALS)
     try:
         with (manager,
               ProcessPoolExecutor(args.workers, mp_context=context, initializer=start_worker,

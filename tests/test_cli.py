@@ -420,8 +420,8 @@ def test_a_disk_that_takes_no_more_is_one_line_and_keeps_the_trials_whole(tmp_pa
         resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
 
     out = tmp_path / "run"
-    result = subprocess.run([sys.executable, "-m", "handover_tutorial", "learn", *QUICK, "--out", str(out)],
-                            capture_output=True, text=True, timeout=600, preexec_fn=limited)
+    result = subprocess.run([sys.executable, "-m", "handover_tutorial", "learn", *QUICK, "--trials", "1", "--out",
+                             str(out)], capture_output=True, text=True, timeout=600, preexec_fn=limited)
     assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
     assert result.stderr.strip().splitlines() == [
         f"error: File too large; every file kept in {out}/ is whole, and the same command with --resume goes on "
@@ -487,3 +487,19 @@ def test_the_workers_of_a_run_killed_outright_end_with_it(tmp_path):
             os.kill(child, signal.SIGKILL)
     assert left == []
     assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()
+
+
+def test_resume_runs_a_trial_again_whose_log_was_cut_short(tmp_path):
+    out = tmp_path / "run"
+    first = run_cli("learn", *QUICK, "--trials", "1", "--out", str(out))
+    assert first.returncode == 0, first.stderr
+    log = out / "feedback_seed0.jsonl"
+    whole = log.read_bytes()
+    log.write_bytes(whole[:len(whole) // 2])  # a copy that stopped half-way
+    again = run_cli("learn", *QUICK, "--trials", "1", "--resume", "--out", str(out))
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.strip().splitlines() == [
+        f"note: {log} is not the feedback log that trial 0 wrote ({len(whole) // 2} bytes, the trial's log had "
+        f"{len(whole)}: cut short, edited, or another run's); the trial runs again, which writes its log and the "
+        "same result"]
+    assert log.read_bytes() == whole and "reused 0 finished trial(s)" in again.stdout

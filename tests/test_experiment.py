@@ -180,10 +180,16 @@ def test_the_table_shows_every_trial_and_how_far_the_policy_moved():
     assert f"true quality rose in every one of 3 trials: {verdict}" in table
     assert summary["true_quality_improved_in_every_trial"] == (rose == 3)
     # A yes says how close the closest trial came (a batch reads its policy with an error of about 0.2-0.3).
-    rises = {t["seed"]: t["expected_reward"][-1] - t["expected_reward"][0] for t in summary["trials"]}
-    if min(rises.values()) > 0:
+    said = []
+    for key, line in (("expected_reward", "expected latent reward rose"), ("true_quality", "true quality rose")):
+        rises = {t["seed"]: t[key][-1] - t[key][0] for t in summary["trials"]}
         least = min(rises, key=rises.get)
-        assert f"reward rose in every one of 3 trials: yes (least in trial {least}: " in table
+        if rises[least] > 0:
+            said.append(f"{line} in every one of 3 trials: yes (least in trial {least}: {rises[least]:+.2f})")
+        else:
+            said.append(f"{line} in every one of 3 trials: no ({sum(r > 0 for r in rises.values())} of 3)")
+        assert said[-1] in table.splitlines(), table
+    assert any(": yes (least in trial" in line for line in said)  # this seed checks the new words too
     # The paper gives no figure for x and z ("almost 100 N/m lower"): the table marks its 175 as approximate.
     rows = {line.split()[0]: line for line in table.splitlines() if line.startswith("  ")}
     assert "~175.00" in rows["stiffness_x"] and "~175.00" in rows["stiffness_z"] and "~" not in rows["stiffness_y"]
@@ -651,29 +657,37 @@ def test_the_table_of_one_update_does_not_call_the_initial_policy_learned():
     assert "one update" not in format_table(run_experiment(1, 2, seed=3, settings=SHORT, runner=synthetic_handover))
 
 
-def test_a_kept_trial_beside_a_log_it_did_not_write_is_refused_on_resume(tmp_path):
+def test_a_kept_trial_beside_a_log_it_did_not_write_runs_again_on_resume(tmp_path):
     kept = {"settings": SHORT, "out_dir": str(tmp_path)}
-    run_experiment(1, 3, seed=5, runner=synthetic_handover, **kept)
+    first = run_experiment(1, 3, seed=5, runner=synthetic_handover, **kept)
     log, trial = tmp_path / "feedback_seed5.jsonl", tmp_path / "trial_seed5.json"
     assert json.loads(trial.read_text(encoding="utf-8"))["feedback_log"] == experiment.log_fingerprint(log)
     original, kept_trial = log.read_bytes(), trial.read_bytes()
+    calls = []
+
+    def counting(episode_id, context, omega, seed):
+        calls.append(seed)
+        return synthetic_handover(episode_id, context, omega, seed)
+
     # A log cut short (a copy that stopped half-way), and one with the same length but another content.
-    for spoilt, why in ((original[:len(original) // 2], f"it has {len(original) // 2} bytes, the trial's log had "
+    for spoilt, why in ((original[:len(original) // 2], f"{len(original) // 2} bytes, the trial's log had "
                                                           f"{len(original)}"),
-                        (original.replace(b'"context":0.', b'"context":1.', 1), "its content differs")):
+                        (original.replace(b'"context":0.', b'"context":1.', 1), "another content")):
         assert spoilt != original
         log.write_bytes(spoilt)
-        with pytest.raises(ValueError, match=f"trial_seed5.json: .*feedback_seed5.jsonl is not the feedback log "
-                                             f"this trial wrote \\({re.escape(why)}"):
-            run_experiment(1, 3, seed=5, runner=synthetic_handover, resume=True, **kept)
-        assert log.read_bytes() == spoilt and trial.read_bytes() == kept_trial  # nothing overwritten
-    log.write_bytes(original)
-    assert finished_results(tmp_path, [5], made_with(SHORT))[0][5].seed == 5
+        assert experiment.trials_beside_another_log(tmp_path, [5, 6]) == {5: why}
+        assert finished_results(tmp_path, [5], made_with(SHORT))[0] == {}  # not reused
+        calls.clear()
+        again = run_experiment(1, 3, seed=5, runner=counting, resume=True, **kept)
+        # It ran again, which gave the same trial and wrote its log back.
+        assert len(calls) == SHORT.total_episodes and json.dumps(again) == json.dumps(first)
+        assert log.read_bytes() == original and trial.read_bytes() == kept_trial
     # A trial kept before the package recorded its log's fingerprint is reused as before.
     older = json.loads(kept_trial)
     del older["feedback_log"]
     trial.write_text(json.dumps(older), encoding="utf-8")
     log.write_bytes(original[:100])
+    assert experiment.trials_beside_another_log(tmp_path, [5]) == {}
     assert finished_results(tmp_path, [5], made_with(SHORT))[0][5].seed == 5
 
 
