@@ -473,18 +473,23 @@ def test_the_workers_of_a_run_killed_outright_end_with_it(tmp_path):
     # kill -9 (or the out-of-memory killer) releases the folder's lock but can stop no worker: they went on with
     # their trials, writing into a folder that the next run could already hold.
     out = tmp_path / "run"
-    with _stopped_at_the_end(_learn_in_its_second_trial(out), group=True) as proc:
+    proc = _learn_in_its_second_trial(out)
+    children = []
+    try:
         workers = _simulating_children(proc.pid)
         children = _children(proc.pid)
         assert len(workers) == 1 and len(children) >= 3, children  # the worker, the queue's manager, the tracker
         proc.kill()
-        proc.communicate(timeout=60)
+        proc.wait(timeout=60)  # (not communicate: orphans would hold its pipes open)
         deadline = time.monotonic() + 60
         while any(pathlib.Path(f"/proc/{child}").exists() for child in children) and time.monotonic() < deadline:
             time.sleep(0.1)
         left = [child for child in children if pathlib.Path(f"/proc/{child}").exists()]
-        for child in left:  # so that a failure leaves nothing running
-            os.kill(child, signal.SIGKILL)
+    finally:
+        for pid in (proc.pid, *children):  # so that a failure leaves nothing running
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        proc.communicate(timeout=60)
     assert left == []
     assert (out / "trial_seed0.json").exists() and not (out / "trial_seed1.json").exists()
 
