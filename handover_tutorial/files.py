@@ -146,15 +146,15 @@ def start_worker(sigint_handler, parent: int) -> None:
     end_with_parent(parent)
 
 
-#: The signals a run holds back while it starts a helper process (see :func:`start_helper`).
+#: The signals a run holds back while it starts the manager of its progress queue (see :func:`start_queue_manager`).
 HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
 
 
-def start_helper(parent: int) -> None:
-    """The initializer of a run's helper process (the manager of its progress queue): it ends with its
-    ``parent`` (:func:`end_with_parent`) and takes the signals that the parent held back while it started the
-    helper (a spawned process inherits the blocked signals). The parent holds them back because a stop that
-    came half-way through the start left a helper that nothing would shut down, and the run waiting for it."""
+def start_queue_manager(parent: int) -> None:
+    """The initializer of the process that manages a run's progress queue: it ends with its ``parent``
+    (:func:`end_with_parent`) and takes the signals that the parent held back while it started this process (a
+    spawned process inherits the blocked signals). The parent holds them back because a stop that came half-way
+    through the start left a manager that nothing would shut down, and the run waiting for it."""
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
     end_with_parent(parent)

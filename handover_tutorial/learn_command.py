@@ -41,7 +41,7 @@ from handover_tutorial.files import (
     file_in_the_way,
     only_writer,
     os_error_text,
-    start_helper,
+    start_queue_manager,
     start_worker,
     write_whole,
 )
@@ -235,7 +235,7 @@ def _run_held(args: argparse.Namespace, out: pathlib.Path, settings: LoopSetting
     if hold is not None:
         hold(signal.SIG_BLOCK, HELD_SIGNALS)
     try:
-        manager.start(start_helper, (os.getpid(),))
+        manager.start(start_queue_manager, (os.getpid(),))
     finally:
         if hold is not None:
             hold(signal.SIG_UNBLOCK, HELD_SIGNALS)
