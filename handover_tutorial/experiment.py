@@ -232,13 +232,8 @@ def one_trial(
 def log_fingerprint(path) -> dict:
     """The size and SHA-256 of a feedback log, which its kept trial records (a log replaced or cut short after
     the trial was kept no longer matches)."""
-    digest = hashlib.sha256()
-    size = 0
     with open(path, "rb") as file:
-        for block in iter(lambda: file.read(1 << 16), b""):
-            digest.update(block)
-            size += len(block)
-    return {"bytes": size, "sha256": digest.hexdigest()}
+        return {"bytes": os.fstat(file.fileno()).st_size, "sha256": hashlib.file_digest(file, "sha256").hexdigest()}
 
 
 def _one_trial(seed, settings, log, runner, progress_queue, rater, evaluation_episodes, initial_std) -> TrialResult:
@@ -304,8 +299,8 @@ def _read_kept(path: pathlib.Path, record: dict):
         kept, content = data["made_with"], data["result"]
         if not (isinstance(kept, dict) and isinstance(content, dict)):
             raise TypeError("its record or its result is not a JSON object")
-        fingerprint = data.get("feedback_log")  # absent in trials kept before the package recorded it
-        if fingerprint is not None and not isinstance(fingerprint, dict):
+        # (absent in trials kept before the package recorded it; trials_beside_another_log compares it)
+        if not isinstance(data.get("feedback_log", {}), dict):
             raise TypeError("its feedback_log entry is not a JSON object")
     except (OSError, ValueError, KeyError, TypeError) as error:
         why = f"it has no {error.args[0]!r} entry" if isinstance(error, KeyError) else str(error)
@@ -399,11 +394,12 @@ def finished_results(out_dir, seeds, record: dict) -> tuple[dict[int, TrialResul
     (:func:`trials_without_log`) or that stands beside a log it did not write (:func:`trials_beside_another_log`)
     is not reused: it runs again, which writes its log and the same result."""
     out_dir = pathlib.Path(out_dir)
+    run_again = {*trials_without_log(out_dir, seeds), *trials_beside_another_log(out_dir, seeds)}
     trials = {}
     for seed in seeds:
         path = out_dir / TRIAL_FILE.format(seed=seed)
         content = _read_kept(path, record)
-        if content is None or trials_without_log(out_dir, [seed]) or trials_beside_another_log(out_dir, [seed]):
+        if content is None or int(seed) in run_again:
             continue
         try:
             trials[int(seed)] = _checked_trial(TrialResult.from_dict(content), int(seed), record)
