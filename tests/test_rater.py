@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from handover_tutorial.feedback.rater import FIRM_TASTE, RaterTaste, SimulatedRater, true_quality
+from handover_tutorial.feedback.rater import FIRM_TASTE, RaterTaste, SimulatedRater, true_quality, worst_failure
 from handover_tutorial.feedback.records import Preference, Rating, Same
 from handover_tutorial.params import PAPER_INITIAL_REWARD
 from handover_tutorial.sim.record import Metrics
@@ -60,7 +60,26 @@ def test_a_snatch_like_release_costs_a_little_when_static_but_not_when_dynamic()
 
 def test_the_worst_successful_real_trial_is_bad_but_not_below_a_failure():
     worst = metrics(t=2.0, force=74.1, rate=412.0, torque=7.6)
-    assert 1.0 <= true_quality(worst, MID_SPEED) < 3.0
+    failures = [true_quality(metrics(outcome=outcome), MID_SPEED) for outcome in ("drop", "no_release", "unstable")]
+    assert max(failures) == worst_failure() == 1.5
+    for speed in (0.1, MID_SPEED, 1.0):
+        assert max(failures) <= true_quality(worst, speed) < 3.0
+    # Without the floor this trial would score 1.30 at 0.55 m/s: below a robot that never lets go.
+    assert true_quality(worst, MID_SPEED) == worst_failure()
+
+
+@settings(max_examples=60, deadline=None)
+@given(speed=speeds, t=st.floats(0.0, 3.0), force=forces, rate=rates, torque=torques)
+def test_no_successful_handover_scores_below_a_failure(speed, t, force, rate, torque):
+    q = true_quality(metrics(t, force, rate, torque), speed)
+    assert q >= max(true_quality(metrics(outcome=o), speed) for o in ("drop", "no_release", "unstable"))
+
+
+def test_a_taste_with_higher_failure_scores_moves_the_floor_with_them():
+    taste = RaterTaste(quality_drop=2.0, quality_no_release=1.2, quality_unstable=1.0)
+    assert worst_failure(taste) == 2.0
+    assert true_quality(metrics(t=3.0, force=150.0, rate=1500.0), 1.0, taste) == 2.0
+    assert true_quality(TYPICAL, MID_SPEED, taste) == true_quality(TYPICAL, MID_SPEED)  # above it: as before
 
 
 def test_metrics_record_gives_the_same_quality_as_the_mapping():
@@ -78,15 +97,17 @@ def test_quality_stays_on_the_scale_and_falls_with_each_penalty(speed, t, force,
     assert true_quality(metrics(t, force + df, rate, torque), speed) <= q
     assert true_quality(metrics(t, force, rate + dr, torque), speed) <= q
     assert true_quality(metrics(t, force, rate, torque + dq), speed) <= q
-    # Large increases are felt, not just "not better".
-    assert true_quality(metrics(t, force + 30.0, rate, torque), speed) < q or q < 1.01
-    assert true_quality(metrics(t + 0.5, force, rate, torque), speed) < q or q < 1.01
+    # Large increases are felt, not just "not better" (unless q is already at the floor of a failure's score).
+    assert true_quality(metrics(t, force + 30.0, rate, torque), speed) < q or q < worst_failure() + 0.01
+    assert true_quality(metrics(t + 0.5, force, rate, torque), speed) < q or q < worst_failure() + 0.01
 
 
 @settings(max_examples=40, deadline=None)
 @given(t=st.floats(0.0, 3.0), dt=st.floats(0.01, 1.0))
 def test_at_full_speed_faster_is_always_better(t, dt):
-    assert true_quality(metrics(t + dt), 1.0) < true_quality(metrics(t), 1.0)
+    slower, faster = true_quality(metrics(t + dt), 1.0), true_quality(metrics(t), 1.0)
+    # Better, unless both are so slow that they score as a failure (from about 1.7 s on, with these forces).
+    assert slower < faster or slower == faster == worst_failure()
 
 
 @pytest.mark.parametrize("t", [0.4, 0.5, 0.6])  # the contact times the paper discusses
@@ -144,6 +165,17 @@ def test_bad_rater_settings_are_rejected():
         SimulatedRater(0, sigma_rating="a")
     with pytest.raises(ValueError, match=r"previous = \(2,\) must be \(episode_id, metrics, speed\)"):
         SimulatedRater(0).feedback(3, metrics(), 0.5, previous=(2,))
+
+
+@pytest.mark.parametrize("seed", range(6))  # whichever answer a seed's draws choose, a rating or a comparison
+def test_a_wrong_episode_id_fails_for_every_seed(seed):
+    rater = SimulatedRater(seed)
+    with pytest.raises(ValueError, match="previous episode_id = 'x' is not an episode id"):
+        rater.feedback(3, MIDDLING, 0.5, previous=("x", MIDDLING, 0.5))
+    with pytest.raises(ValueError, match="previous episode_id = 3 is the episode itself"):
+        rater.feedback(3, MIDDLING, 0.5, previous=(3, MIDDLING, 0.5))
+    with pytest.raises(ValueError, match="episode_id = -1 is negative"):
+        rater.feedback(-1, MIDDLING, 0.5, previous=(0, MIDDLING, 0.5))
     with pytest.raises(ValueError, match="seed = -2 must be an integer >= 0"):
         SimulatedRater(-2)
 

@@ -118,6 +118,21 @@ def test_implied_preferences_ignore_two_ratings_of_one_episode():
     assert implied_preferences_from_ratings([Rating(1, 2), Rating(1, 9)]) == []
 
 
+def test_to_gp_data_wants_the_rows_in_an_order():
+    # A set's order is not the caller's: its ids would be matched to the GP's input rows by chance.
+    for unordered in ({0, 1}, frozenset({0, 1}), {0: "a", 1: "b"}):
+        with pytest.raises(ValueError, match="has no order; give a list"):
+            to_gp_data([Rating(0, 5)], unordered)
+    assert to_gp_data([Rating(1, 5)], (2, 1))[1][0].tolist() == [1]  # a tuple is ordered
+
+
+def test_implied_preferences_refuse_a_bare_rating_and_a_number():
+    with pytest.raises(ValueError, match=r"ratings = Rating\(episode_id=1, value=5\) is one record"):
+        implied_preferences_from_ratings(Rating(1, 5))
+    with pytest.raises(ValueError, match="ratings = 5 must be a list of Rating records"):
+        implied_preferences_from_ratings(5)
+
+
 def test_gp_data_refuses_a_bare_record_and_a_switch_given_as_text():
     with pytest.raises(ValueError, match="must be a list of feedback records"):
         to_gp_data(Rating(0, 5), [0])

@@ -41,7 +41,7 @@ from handover_tutorial import params
 from handover_tutorial.feedback.records import (
     KINDS,
     Record,
-    _episode_id,
+    check_episode_id,
     is_record,
     record_from_dict,
     record_to_dict,
@@ -352,7 +352,7 @@ class FeedbackLog:
 
     def episode(self, episode_id: int) -> LoggedEpisode:
         """The logged episode with this id; ValueError when there is none (or when it is no id: True, 1.0)."""
-        episode_id = _episode_id("episode_id", episode_id)
+        episode_id = check_episode_id("episode_id", episode_id)
         if episode_id not in self._episodes:
             raise ValueError(f"episode {episode_id!r} is not in the log; logged ids: {self._id_summary()}")
         return self._episodes[episode_id]
@@ -430,7 +430,7 @@ class FeedbackLog:
             self._entries.extend(checked)
 
     def _make_episode(self, episode_id, context, omega, metrics, extra) -> LoggedEpisode:
-        episode_id = _episode_id("episode_id", episode_id)
+        episode_id = check_episode_id("episode_id", episode_id)
         if isinstance(context, bool) or not isinstance(context, int | float | np.floating | np.integer):
             raise ValueError(
                 f"context = {context!r} is not a hand speed in m/s (a number in "

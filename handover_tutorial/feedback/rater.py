@@ -2,23 +2,28 @@
 
 Chapter 5 ("Feedback") derives it from what the paper reports about its human raters (Sec. 4.2):
 
-- failures are very bad: a bottle that is not released (a time-out) or dropped scores 1-2;
+- failures are very bad (the paper counts a robot that does not let go as one; it gives them no number): here
+  a dropped bottle scores 1 and one never released (a time-out) 1.5, and no successful handover scores below
+  that 1.5;
 - in static handovers a quick, smooth release with low jerk and limited forces is preferred; good
   handovers took 0.4-0.6 s, within 0.6 s the duration hardly mattered, and 1-2 s releases were disliked;
 - in dynamic handovers (a fast hand) lower forces and jerk are preferred, contact lasted 0.3-0.6 s, and
   there was a strong preference for faster handovers;
 - absolute ratings were given mostly for very good or very bad handovers, otherwise the person compared the
-  handover with the previous one.
+  handover with the previous one. Ours rates every handover at 8 or more or at 3 or less, and 15% of the others;
+  the initial policy's handovers are seldom very good and almost never very bad, so at first about half of the
+  ratings are of middling ones, and over the whole of a trial of ``make run`` about a third.
 
-The quality is q = 1 + 9·exp(−κP), with P ≥ 0 a sum of smooth hinge penalties (softplus) on the handover
-time, the peak force, the peak force rate ("jerk") and the peak torque beyond comfortable levels. The weights
-and the preferred time window move linearly with the hand speed from the static (s = 0.1 m/s) to the dynamic
-(s = 1 m/s) case. All constants live in :class:`RaterTaste`. The comfortable levels and the relative
-weights follow the paper's observations and the authors' 44 real trials; one scale constant
-(``RaterTaste.sensitivity``) is set so that the paper's initial policy, run in our simulator, averages about
-6.8, as the authors' person rated it. With it, the authors' median real trial (0.56 s, 39.4 N, ~250 N/s,
-~5.5 Nm) scores about 6.9 at a middle speed (0.55 m/s), 7.4 at 0.4 m/s, and an excellent one (0.5 s, 25 N,
-150 N/s, 4 Nm) about 8.9. The time to the force peak is not used: in those trials it follows the handover time.
+The quality of a successful handover is q = 1 + 9·exp(−κP), but at least 1.5, with P ≥ 0 a sum of smooth
+hinge penalties (softplus) on the handover time, the peak force, the peak force rate ("jerk") and the peak
+torque beyond comfortable levels. The weights and the preferred time window move linearly with the hand speed
+from the static (s = 0.1 m/s) to the dynamic (s = 1 m/s) case. All constants live in :class:`RaterTaste`. The
+comfortable levels and the relative weights follow the paper's observations and the authors' 44 real trials;
+one scale constant (``RaterTaste.sensitivity``) is set so that the paper's initial policy, run in our
+simulator, averages about 6.8, the expected latent reward that the paper's GP gave it from its person's
+feedback. With it, the authors' median real trial (0.56 s, 39.4 N, ~250 N/s, ~5.5 Nm) scores about 6.9 at a
+middle speed (0.55 m/s), 7.4 at 0.4 m/s, and an excellent one (0.5 s, 25 N, 150 N/s, 4 Nm) about 8.9. The time
+to the force peak is not used: in those trials it follows the handover time.
 
 Not in the paper: the "firm" rater (:data:`FIRM_TASTE`) also minds the premature slip, a bottle that slides
 through the robot's loosened fingers before the person's grip has built (``sim.metrics.premature_slip``), which
@@ -34,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handover_tutorial import params
-from handover_tutorial.feedback.records import Preference, Rating, Record, Same
+from handover_tutorial.feedback.records import Preference, Rating, Record, Same, check_episode_id
 from handover_tutorial.sim.record import OUTCOMES, Metrics
 
 #: The metrics the quality of a successful episode depends on (SI units).
@@ -75,9 +80,10 @@ class RaterTaste:
     torque_weight: float = 0.05  # 1/(Nm)
     torque_width: float = 0.5  # Nm
     # How strongly the penalties count, q = 1 + 9·exp(−sensitivity·P). The one number known about the authors'
-    # rater is that the hand-tuned initial policy averaged about 6.8; with the penalties above, the initial
-    # policy's episodes in our simulator average that at 0.98 (bench/rater_calibration.py measures it). The
-    # weights above keep the relative importance the paper describes; this one constant sets the scale.
+    # rater is that the paper's GP put the hand-tuned initial policy's expected latent reward at about 6.8; with
+    # the penalties above, the initial policy's episodes in our simulator average that at 0.98
+    # (bench/rater_calibration.py measures it). The weights above keep the relative importance the paper
+    # describes; this one constant sets the scale.
     sensitivity: float = 0.98
     # Premature slip (m): how far the bottle slid through the robot's fingers before the person's own grip had
     # built (sim.metrics.premature_slip). The paper's metrics do not contain it, and the paper's person is
@@ -134,13 +140,19 @@ def _metric(metrics: Mapping, key: str) -> float:
     return value
 
 
+def worst_failure(taste: RaterTaste = RaterTaste()) -> float:
+    """The highest quality any failure gets (drop, no release, unstable), below which no success falls."""
+    return max(taste.quality_drop, taste.quality_no_release, taste.quality_unstable)
+
+
 def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = RaterTaste()) -> float:
     """The hidden quality of one episode on the paper's 1-10 scale.
 
     metrics: the episode's metrics (SI): handover_time (s), peak_force (N), peak_torque (Nm), peak_force_rate
         (N/s), outcome in OUTCOMES; for a failure the numbers are ignored (they may be None or NaN).
     speed: the person's hand speed s in m/s, in [0.1, 1.0].
-    Returns q in [1, 10]; 10 only for a handover with no penalty at all.
+    Returns q in [1, 10]; 10 only for a handover with no penalty at all. A successful handover scores at least
+    :func:`worst_failure`, what the best-scored failure scores (1.5, a robot that never lets go).
     """
     metrics = _metrics_mapping(metrics)
     fraction = dynamic_fraction(speed)  # 0 static, 1 dynamic
@@ -174,7 +186,10 @@ def true_quality(metrics: Mapping | Metrics, speed: float, taste: RaterTaste = R
     if taste.slip_weight > 0:
         slip = _metric(metrics, "premature_slip")
         penalty += taste.slip_weight * _softplus_hinge(slip, taste.slip_ok, taste.slip_width)
-    return float(1.0 + 9.0 * math.exp(-taste.sensitivity * penalty))
+    # A bottle handed over, however slowly, is never worse than a failure: without this floor a release after
+    # about 2 s (at 0.55 m/s, with the median real trial's forces) would score below a time-out, and the learner
+    # would be taught to hold on.
+    return max(float(1.0 + 9.0 * math.exp(-taste.sensitivity * penalty)), worst_failure(taste))
 
 
 #: The kinds of simulated rater the experiment offers, each with what it does (printed beside the results): the
@@ -202,7 +217,7 @@ class SimulatedRater:
     taste: the constants of the hidden quality.
     sigma_rating: noise (rating points) added to q before an absolute rating is rounded and clipped to 1-10.
     sigma_preference: σ of the probit preference, P(this better) = Φ((q − q_prev)/(√2 σ)).
-    absolute_low, absolute_high: below / above these qualities the person gives an absolute rating;
+    absolute_low, absolute_high: at or below / at or above these qualities the person gives an absolute rating;
     p_absolute_mid: the probability of an absolute rating in between.
     same_threshold: when the perceived difference (q − q_prev plus noise) is smaller than this, the answer is
         "about the same"; 0 (the default) never says so, which keeps the paper's two kinds of answers.
@@ -287,6 +302,13 @@ class SimulatedRater:
         if previous is not None and (not isinstance(previous, tuple | list) or len(previous) != 3):
             raise ValueError(f"previous = {previous!r} must be (episode_id, metrics, speed) of the previous episode, "
                              "or None")
+        # Both ids are checked whichever answer the draws then choose: a wrong id fails for every seed.
+        episode_id = check_episode_id("episode_id", episode_id)
+        if previous is not None:
+            previous = (check_episode_id("previous episode_id", previous[0]), previous[1], previous[2])
+            if previous[0] == episode_id:
+                raise ValueError(f"previous episode_id = {episode_id} is the episode itself; the previous episode "
+                                 "is another one")
         q = self.true_quality(metrics, speed)
         q_prev = None if previous is None else self.true_quality(previous[1], previous[2])
         # Both draws happen on every call so that the random stream does not depend on which branch is taken.

@@ -10,7 +10,7 @@ Every record checks itself on construction, so an invalid answer can never reach
 from __future__ import annotations
 
 import numbers
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence, Set
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -24,7 +24,7 @@ RATING_MAX = 10
 EPISODE_ID_MAX = 2**63 - 1
 
 
-def _episode_id(field_name: str, value: object) -> int:
+def check_episode_id(field_name: str, value: object) -> int:
     """Check an episode id: a non-negative integer (bool is rejected: True is not an episode)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ValueError(f"{field_name} = {value!r} is not an episode id; an id is a non-negative integer")
@@ -55,7 +55,7 @@ class Rating:
 
     def __post_init__(self):
         # Normalise numpy integers to plain int so records compare equal and serialise to JSON.
-        object.__setattr__(self, "episode_id", _episode_id("episode_id", self.episode_id))
+        object.__setattr__(self, "episode_id", check_episode_id("episode_id", self.episode_id))
         object.__setattr__(self, "value", _rating_value(self.value))
 
     @property
@@ -71,8 +71,8 @@ class Preference:
     worse: int
 
     def __post_init__(self):
-        object.__setattr__(self, "better", _episode_id("better", self.better))
-        object.__setattr__(self, "worse", _episode_id("worse", self.worse))
+        object.__setattr__(self, "better", check_episode_id("better", self.better))
+        object.__setattr__(self, "worse", check_episode_id("worse", self.worse))
         if self.better == self.worse:
             raise ValueError(f"episode {self.better} cannot be preferred over itself (better == worse)")
 
@@ -94,8 +94,8 @@ class Same:
     second: int
 
     def __post_init__(self):
-        object.__setattr__(self, "first", _episode_id("first", self.first))
-        object.__setattr__(self, "second", _episode_id("second", self.second))
+        object.__setattr__(self, "first", check_episode_id("first", self.first))
+        object.__setattr__(self, "second", check_episode_id("second", self.second))
         if self.first == self.second:
             raise ValueError(f"episode {self.first} cannot be compared with itself (first == second)")
 
@@ -111,7 +111,7 @@ class Skip:
     episode_id: int
 
     def __post_init__(self):
-        object.__setattr__(self, "episode_id", _episode_id("episode_id", self.episode_id))
+        object.__setattr__(self, "episode_id", check_episode_id("episode_id", self.episode_id))
 
     @property
     def episode_ids(self) -> tuple[int, ...]:
@@ -166,7 +166,7 @@ def record_from_dict(data: Mapping) -> Record:
 #: What ``implied_preferences=True`` adds, in words (``learn --implied-preferences`` prints it beside the results).
 IMPLIED_PREFERENCES_DESCRIPTION = (
     "every two ratings more than one point apart also enter the GP as a preference of the higher, as the "
-    "authors' code does; each such rating then counts twice"
+    "authors' code does; each rating then counts once more for every other rating that far from it"
 )
 
 
@@ -177,7 +177,12 @@ def implied_preferences_from_ratings(ratings: Sequence[Rating], *, min_gap: int 
     """
     if isinstance(min_gap, bool) or not isinstance(min_gap, numbers.Integral) or min_gap < 1:
         raise ValueError(f"min_gap = {min_gap!r} must be an integer >= 1 (two equal ratings imply no preference)")
-    ratings = list(ratings)
+    if is_record(ratings):
+        raise ValueError(f"ratings = {ratings!r} is one record; give a list of ratings, e.g. [rating]")
+    try:
+        ratings = list(ratings)
+    except TypeError:
+        raise ValueError(f"ratings = {ratings!r} must be a list of Rating records") from None
     for r in ratings:
         if not isinstance(r, Rating):
             raise ValueError(f"{r!r} is not a Rating; implied preferences come from ratings only")
@@ -199,8 +204,9 @@ def to_gp_data(
     episode_ids: (E,) distinct ids; row i of the GP's inputs belongs to episode ``episode_ids[i]``.
     implied_preferences: also add, for each two rated episodes more than one point apart, a preference of the
         higher over the lower (what the authors' code does). Off by default: a rating already enters the GP
-        through its Gaussian likelihood, so its implied preferences count the same answer a second time and
-        make the posterior over-confident; switch it on to reproduce the authors' setting or to compare.
+        through its Gaussian likelihood, so its implied preferences count the same answer again, once for every
+        other rating more than a point from it, and make the posterior over-confident; switch it on to
+        reproduce the authors' setting or to compare.
 
     Returns ``preferences`` (N, 2) int rows (better, worse) of row indices -- a Same adds both orders -- and
     ``(rating_indices (M,) int, rating_values (M,) float)`` on the paper's 1-10 scale.
@@ -210,8 +216,11 @@ def to_gp_data(
         raise ValueError(f"implied_preferences = {implied_preferences!r} must be True or False")
     if is_record(records) or records is None:
         raise ValueError(f"records = {records!r} must be a list of feedback records")
+    if isinstance(episode_ids, Set | Mapping):
+        raise ValueError(f"episode_ids = {episode_ids!r} has no order; give a list, whose order is that of the GP's "
+                         "input rows")
     try:
-        ids = [_episode_id("episode_ids entry", i) for i in episode_ids]
+        ids = [check_episode_id("episode_ids entry", i) for i in episode_ids]
     except TypeError:
         raise ValueError(f"episode_ids = {episode_ids!r} must be a list of episode ids, one per GP input row") from None
     row = {episode_id: i for i, episode_id in enumerate(ids)}
