@@ -173,8 +173,34 @@ def test_ch06_names_a_gradient_that_drops_repeated_indices():
         np.add.at(hess, (w, b), -c)
         return grad, hess
 
-    with pytest.raises(AssertionError, match=r"only items that take part in several preferences are off"):
+    with pytest.raises(AssertionError, match=r"Hint: this is what `g\[idx\] \+= values` gives"):
         ch06.check_probit_grad_hess(fancy_index)
+
+
+def test_ch06_names_a_hessian_that_drops_repeated_indices_and_no_other_mistake_gets_that_hint():
+    def fancy_hessian(f, preferences, sigma_p):
+        grad, _ = probit_grad_hess(f, preferences, sigma_p)
+        s = np.sqrt(2.0) * sigma_p
+        b, w = preferences[:, 0], preferences[:, 1]
+        z = (f[b] - f[w]) / s
+        ratio = np.exp(norm.logpdf(z) - log_ndtr(z))
+        c = ratio * (ratio + z) / s**2
+        hess = np.zeros((len(f), len(f)))
+        hess[b, b] += c  # one preference per repeated (row, column) pair
+        hess[w, w] += c
+        hess[b, w] -= c
+        hess[w, b] -= c
+        return grad, hess
+
+    def doubled(f, preferences, sigma_p):  # every item of the visible problems is in several preferences
+        grad, hess = probit_grad_hess(f, preferences, sigma_p)
+        return 2.0 * grad, hess
+
+    with pytest.raises(AssertionError, match=r"the Hessian.*Hint: this is what `g\[idx\] \+= values` gives"):
+        ch06.check_probit_grad_hess(fancy_hessian)
+    with pytest.raises(AssertionError, match="the gradient") as caught:
+        ch06.check_probit_grad_hess(doubled)
+    assert "Hint" not in str(caught.value)
 
 
 def test_ch07_names_a_ridge_added_to_the_corrected_covariance():
@@ -188,6 +214,19 @@ def test_ch07_names_a_ridge_added_to_the_corrected_covariance():
 
     with pytest.raises(AssertionError, match=r"ridge=0.05\): the gain A.*without the 1/\(1 − Σ p²\) correction"):
         ch07.check_weighted_ml(with_np_cov)
+    # With seed 5 the tiny ridge of case 1 leaves that A within the tolerance, and only the offset shows it.
+    with pytest.raises(AssertionError, match=r"ridge=1e-06\): the offset a.*without the 1/\(1 − Σ p²\) correction"):
+        ch07.check_weighted_ml(with_np_cov, seed=5)
+
+
+def test_ch07_gives_no_ridge_hint_to_an_offset_wrong_for_another_reason():
+    def no_shift(contexts, omegas, weights, ridge):  # a = ω̄, forgetting − A s̄
+        a, A, Sigma = weighted_ml(contexts, omegas, weights, ridge)
+        return weights @ omegas, A, Sigma
+
+    with pytest.raises(AssertionError, match="the offset a") as caught:
+        ch07.check_weighted_ml(no_shift)
+    assert "Hint" not in str(caught.value)
 
 
 def test_ch06_counts_both_ratings_of_an_episode_rated_twice():
@@ -290,6 +329,26 @@ def test_ch07_rejects_a_gradient_without_the_baseline_term():
         ch07.check_creps_dual(no_phi_bar)
 
 
+@pytest.mark.parametrize("check", ["check_creps_dual", "check_creps_dual_stable"])
+def test_ch07_names_a_dual_value_that_is_not_one_number(check):
+    def per_sample(params, rewards, features, epsilon):  # θᵀ φ_j for every sample, not g
+        return features @ params[1:], creps_dual(params, rewards, features, epsilon)[1]
+
+    def no_value(params, rewards, features, epsilon):
+        return None, creps_dual(params, rewards, features, epsilon)[1]
+
+    def ragged_gradient(params, rewards, features, epsilon):
+        value, grad = creps_dual(params, rewards, features, epsilon)
+        return value, (grad[0], grad[1:])
+
+    with pytest.raises(AssertionError, match=r"the dual value g\(η, θ\) should be one number, got an array of shape"):
+        getattr(ch07, check)(per_sample)
+    with pytest.raises(AssertionError, match="returned None for it"):
+        getattr(ch07, check)(no_value)
+    with pytest.raises(AssertionError, match=r"the gradient \[∂g/∂η, ∂g/∂θ\]: expected an array of shape \(3,\)"):
+        getattr(ch07, check)(ragged_gradient)
+
+
 def test_ch07_rejects_a_biased_covariance():
     def biased(contexts, omegas, weights, ridge):
         a, A, Sigma = weighted_ml(contexts, omegas, weights, ridge)
@@ -361,5 +420,5 @@ def test_ch07_a_dual_value_with_a_large_imaginary_part_is_refused():
         value, grad = creps_dual(params, rewards, features, epsilon)
         return value + 1j * abs(value), grad
 
-    with pytest.raises(AssertionError, match="the dual value: is complex"):
+    with pytest.raises(AssertionError, match=r"the dual value g\(η, θ\): is complex"):
         ch07.check_creps_dual(complex_value)

@@ -24,7 +24,7 @@ from handover_tutorial.exercises.common import (
     passed,
     unpack,
 )
-from handover_tutorial.learn import kernels, laplace
+from handover_tutorial.learn import kernels, laplace, probit
 
 #: The package's functions that give an exercise's answer whole (the gradient and the Hessian; the step from
 #: them): a student's function that calls one is refused. Its pieces per preference (probit.log_cdf_and_ratio,
@@ -85,19 +85,32 @@ def check_probit_grad_hess(student: Callable | None = None, seed: int | None = N
             assert_close(grad, -loglik_grad, rtol=1e-6, atol=1e-9, what=f"{label}: the gradient of −Σ log Φ")
             assert_close(hess, W, rtol=1e-6, atol=1e-9, what=f"{label}: the Hessian of −Σ log Φ")
         except AssertionError as error:
-            raise AssertionError(f"{error}{_repeated_index_hint(grad, -loglik_grad, prefs)}") from None
+            raise AssertionError(f"{error}{_repeated_index_hint(grad, hess, f, prefs, sigma_p)}") from None
     passed(f"probit_grad_hess matches the package on {n_cases} random problems")
 
 
-def _repeated_index_hint(grad: np.ndarray, expected: np.ndarray, prefs: np.ndarray) -> str:
-    """A hint when the gradient is right for every item in one preference and off only for items in several:
-    ``g[idx] += v`` adds one value per repeated index."""
-    counts = np.bincount(prefs.ravel(), minlength=len(expected))
-    off = ~np.isclose(grad, expected, rtol=1e-6, atol=1e-9)
-    if np.any(off) and np.all(counts[off] > 1):
-        return (". Hint: only items that take part in several preferences are off. `g[idx] += values` adds one "
-                "value per repeated index; `np.add.at(g, idx, values)` adds them all (and the same for the "
-                "Hessian's entries)")
+def _repeated_index_hint(grad: np.ndarray, hess: np.ndarray, f: np.ndarray, prefs: np.ndarray,
+                         sigma_p: float) -> str:
+    """A hint when the gradient or the Hessian is what ``g[idx] += v`` gives: buffered fancy indexing, which
+    adds one value per repeated index (the last) instead of all of them."""
+    scale = np.sqrt(2.0) * sigma_p
+    better, worse = prefs[:, 0], prefs[:, 1]
+    ratio, curvature, _ = probit.probit_curvature((f[better] - f[worse]) / scale)
+    one_per_index_grad = np.zeros_like(f)
+    one_per_index_grad[better] += -ratio / scale
+    one_per_index_grad[worse] += ratio / scale
+    c = curvature / scale**2
+    one_per_index_hess = np.zeros((len(f), len(f)))
+    one_per_index_hess[better, better] += c
+    one_per_index_hess[worse, worse] += c
+    one_per_index_hess[better, worse] -= c
+    one_per_index_hess[worse, better] -= c
+    repeated = np.bincount(prefs.ravel(), minlength=len(f)).max() > 1
+    if repeated and (np.allclose(grad, one_per_index_grad, rtol=1e-6, atol=1e-9)
+                     or np.allclose(hess, one_per_index_hess, rtol=1e-6, atol=1e-9)):
+        return (". Hint: this is what `g[idx] += values` gives, which adds one value per repeated index (items "
+                "take part in several preferences); `np.add.at(g, idx, values)` adds them all (and the same for "
+                "the Hessian's entries)")
     return ""
 
 

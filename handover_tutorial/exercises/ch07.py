@@ -35,13 +35,27 @@ def _dual_case(rng: np.random.Generator, eta_range=(0.2, 3.0), reward_scale=1.0)
     return eta, theta, rewards, features, epsilon
 
 
+def _one_number(value, label: str) -> np.ndarray:
+    """The dual value as a 0-d array, or AssertionError saying what came back instead of one number."""
+    what = f"{label}: the dual value g(η, θ)"
+    if value is None:
+        raise AssertionError(f"{what}: your function returned None for it (did you forget to return g?)")
+    try:
+        array = as_floats(value, what)
+    except (TypeError, ValueError) as error:
+        raise AssertionError(f"{what} should be one number, got {value!r:.80}") from error
+    if array.size != 1:
+        raise AssertionError(f"{what} should be one number, got an array of shape {array.shape}: g = η ε + θᵀ φ̂ "
+                             "+ η log of the mean over the samples of exp((R_j − θᵀ φ_j) / η)")
+    return array.reshape(())
+
+
 def _compare_dual(student: Callable, eta, theta, rewards, features, epsilon, label: str) -> None:
     params = np.concatenate([[eta], theta])
     result = call_student(student, params, rewards, features, epsilon, what="creps_dual")
     value, grad = unpack(result, 2, "creps_dual (value, grad)")
     g, d_eta, d_theta = creps.creps_dual(eta, theta, rewards, features, epsilon)
-    assert_close(as_floats(value, f"{label}: the dual value").reshape(()), g, rtol=1e-6, atol=1e-8,
-                 what=f"{label}: the dual value g(η, θ)")
+    assert_close(_one_number(value, label), g, rtol=1e-6, atol=1e-8, what=f"{label}: the dual value g(η, θ)")
     grad = assert_shape(grad, params.shape, f"{label}: the gradient [∂g/∂η, ∂g/∂θ]")
     assert_close(grad[0], d_eta, rtol=1e-6, atol=1e-8, what=f"{label}: ∂g/∂η")
     assert_close(grad[1:], d_theta, rtol=1e-6, atol=1e-8, what=f"{label}: ∂g/∂θ")
@@ -72,7 +86,7 @@ def check_creps_dual_stable(student: Callable | None = None, seed: int | None = 
     params = np.concatenate([[eta], theta])
     value, grad = unpack(call_student(student, params, rewards, features, epsilon, what="creps_dual"), 2,
                          "creps_dual (value, grad)")
-    numbers = (as_floats(value, "the dual value"), as_floats(grad, "the gradient"))
+    numbers = (_one_number(value, "small η"), assert_shape(grad, params.shape, "small η: the gradient [∂g/∂η, ∂g/∂θ]"))
     if not all(np.all(np.isfinite(x)) for x in numbers):
         raise AssertionError(
             "creps_dual returned NaN or inf with η = 0.001 and rewards of size 50. Either exp(R/η) overflowed "
@@ -84,24 +98,40 @@ def check_creps_dual_stable(student: Callable | None = None, seed: int | None = 
     passed("creps_dual is stable for small η")
 
 
-def _ridge_hint(A, contexts, omegas, weights, ridge: float) -> str:
-    """A hint when A is what the ridge gives on the covariances with the 1/(1 − Σp²) correction."""
+def _ridge_hint(a, A, contexts, omegas, weights, ridge: float, a_ref, A_ref) -> str:
+    """A hint when (a, A) is what one of two misplaced ridges gives and differs from the answer (a_ref, A_ref):
+    the ridge on the covariances with the 1/(1 − Σp²) correction, or the ridge on the offset as well."""
     if ridge == 0:
         return ""
+    try:
+        a, A = as_floats(a), as_floats(A)
+    except (TypeError, ValueError):
+        return ""
+    if a.shape != np.shape(a_ref) or A.shape != np.shape(A_ref):
+        return ""
+    mean_s, mean_w = weights @ contexts, weights @ omegas
     correction = 1.0 - float(weights @ weights)
-    ds = contexts - weights @ contexts
-    dw = omegas - weights @ omegas
+    ds, dw = contexts - mean_s, omegas - mean_w
     cov_ss = (ds * weights[:, None]).T @ ds / correction + ridge * np.eye(contexts.shape[1])
     cov_ws = (dw * weights[:, None]).T @ ds / correction
-    if np.allclose(A, np.linalg.solve(cov_ss, cov_ws.T).T, rtol=1e-6, atol=1e-8):
-        return (". Hint: the ridge is added to Σ_j p_j (s_j − s̄)(s_j − s̄)ᵀ, the weighted covariance without the "
-                "1/(1 − Σ p²) correction (which np.cov(..., aweights=...) applies); the correction belongs to Σ only")
+    corrected_A = np.linalg.solve(cov_ss, cov_ws.T).T
     design = np.hstack([np.ones((len(contexts), 1)), contexts])
     everything = np.linalg.solve(design.T @ (weights[:, None] * design) + ridge * np.eye(design.shape[1]),
                                  design.T @ (weights[:, None] * omegas))
-    if np.allclose(A, everything[1:].T, rtol=1e-6, atol=1e-8):
-        return (". Hint: your ridge shrinks the offset a too (it is added to the column of ones as well); it acts "
-                "on the gain A only, so that a = ω̄ − A s̄ stays unshrunk")
+    mistakes = (
+        (mean_w - corrected_A @ mean_s, corrected_A,
+         ". Hint: the ridge is added to Σ_j p_j (s_j − s̄)(s_j − s̄)ᵀ, the weighted covariance without the "
+         "1/(1 − Σ p²) correction (which np.cov(..., aweights=...) applies); the correction belongs to Σ only"),
+        (everything[0], everything[1:].T,
+         ". Hint: your ridge shrinks the offset a too (it is added to the column of ones as well); it acts on the "
+         "gain A only, so that a = ω̄ − A s̄ stays unshrunk"),
+    )
+    def close(x, y) -> bool:
+        return np.allclose(x, y, rtol=1e-6, atol=1e-8)
+
+    for wrong_a, wrong_A, hint in mistakes:
+        if close(a, wrong_a) and close(A, wrong_A) and not (close(wrong_a, a_ref) and close(wrong_A, A_ref)):
+            return hint
     return ""
 
 
@@ -125,13 +155,15 @@ def check_weighted_ml(student: Callable | None = None, seed: int | None = None) 
         a, A, Sigma = unpack(result, 3, "weighted_ml (a, A, Sigma)")
         a_ref, A_ref, Sigma_ref = creps.weighted_ml(contexts, omegas, weights, ridge)
         label = f"case {case + 1} (d_s={d_s}, d_ω={d_w}, ridge={ridge})"
-        # The gain first: a wrong A makes the offset a = ω̄ − A s̄ wrong too.
+        # The gain first: a wrong A makes the offset a = ω̄ − A s̄ wrong too. A small ridge may leave a wrongly
+        # placed ridge's A within the tolerance and show only in a, so each comparison gets the ridge's hint.
         try:
             assert_close(A, A_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the gain A")
+            assert_close(a, a_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the offset a")
+            assert_close(Sigma, Sigma_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the covariance Σ")
         except AssertionError as error:
-            raise AssertionError(f"{error}{_ridge_hint(A, contexts, omegas, weights, ridge)}") from None
-        assert_close(a, a_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the offset a")
-        assert_close(Sigma, Sigma_ref, rtol=1e-6, atol=1e-8, what=f"{label}: the covariance Σ")
+            hint = _ridge_hint(a, A, contexts, omegas, weights, ridge, a_ref, A_ref)
+            raise AssertionError(f"{error}{hint}") from None
     passed(f"weighted_ml matches the package on {len(cases)} random problems")
 
 
