@@ -91,6 +91,8 @@ def test_a_successful_episode_ends_with_the_person_holding_the_bottle_away_from_
         ({"time_step": "x"}, "time_step = 'x' s must be a finite number > 0"),
         ({"speed": None}, "speed = None is not a number"),
         ({"person": "average"}, "person = 'average' must be a sim.human.Person"),
+        ({"firm_grasp": "no"}, "firm_grasp = 'no' must be True or False"),  # bool("no") would be True
+        ({"gui": "False"}, "gui = 'False' must be True or False"),
     ],
 )
 def test_bad_inputs_raise_value_error_naming_the_value(kwargs, value):

@@ -192,6 +192,25 @@ def test_bad_law_parameters_raise(kwargs, match):
         grip.finger_position(**args)
 
 
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: grip.FingerLaw.calibrated(True), "slope = True must be a finite number"),  # not 1 count/N
+        (lambda: grip.FingerLaw.calibrated(None), "slope = None must be a finite number"),
+        (lambda: grip.FingerLaw.calibrated("abc"), "slope = 'abc' must be a finite number"),
+        (lambda: grip.FingerLaw.calibrated(2.5, "15"), "weight = '15' must be a finite number"),
+        (lambda: grip.FingerLaw.calibrated(2.5, W).command(math.nan), "load = nan must be a finite number"),
+        (lambda: grip.FingerLaw.calibrated(2.5, W).command("3"), "load = '3' must be a finite number"),
+        (lambda: grip.FingerLaw.calibrated(2.5, W).command(np.array([1.0, math.inf])), "must be finite numbers"),
+        (lambda: grip.grip_force_chan(1.0, "1", 5.0), "k = '1' must be a finite number"),
+        (lambda: grip.grip_force_chan(math.nan, 1.0, 5.0), "load = nan must be a finite number"),  # not "released"
+    ],
+)
+def test_texts_switches_and_non_finite_loads_are_refused_by_name(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
 def test_bad_weight_or_calibration_raises():
     with pytest.raises(ValueError, match="weight"):
         grip.FingerLaw.calibrated(2.5, 0.0)

@@ -305,6 +305,30 @@ def test_stiffness_matrix_names_the_bad_value(trans, rot, name):
         imp.stiffness_matrix(trans, rot)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"q_rest": np.zeros(7), "k_null": math.nan}, r"k_null = nan must be finite and >= 0 \(Nm/rad\)"),
+        ({"q_rest": np.full(7, math.nan)}, "q_rest = .* must be finite"),
+        ({"torque_limits": math.nan}, "torque_limits = nan must be one value per joint"),
+        ({"torque_limits": np.full(7, -5.0)}, "torque_limits = .* must be finite and >= 0"),
+        ({"q_rest": np.zeros(7), "k_null": -10.0}, "k_null = -10.0 must be finite and >= 0"),
+        ({"q_rest": np.zeros(7), "d_null": [1.0, 2.0]}, r"d_null = \[1.0, 2.0\] must be 7 values \(or one for all\)"),
+        ({"q_rest": np.zeros(7), "torque_limits": [1.0, 2.0]}, r"torque_limits = \[1.0, 2.0\] must be 7 values"),
+    ],
+)
+def test_the_controller_refuses_bad_posture_gains_and_torque_limits_when_it_is_made(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        imp.ImpedanceController(*PAPER_P, **kwargs)
+
+
+def test_inertia_and_damping_refuse_matrices_with_nan():
+    with pytest.raises(ValueError, match="stiffness and task_inertia must be finite"):
+        imp.critical_damping(np.full((6, 6), math.nan), np.eye(6))
+    with pytest.raises(ValueError, match="jacobian and mass_matrix must be finite"):
+        imp.task_inertia(np.ones((6, 7)), np.full((7, 7), math.nan))
+
+
 def test_bad_shapes_and_matrices_raise():
     rng = np.random.default_rng(9)
     jacobian, mass = arm_like(rng)

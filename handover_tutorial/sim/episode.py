@@ -128,6 +128,9 @@ def run_episode(
     if person is not None and not isinstance(person, Person):
         raise ValueError(f"person = {person!r} must be a sim.human.Person (e.g. Person.average(), or one that "
                          "Person.draw(rng) gives) or None for the person the seed draws")
+    for name, flag in (("gui", gui), ("firm_grasp", firm_grasp)):
+        if not isinstance(flag, bool | np.bool_):  # bool("no") is True: a text would switch it on
+            raise ValueError(f"{name} = {flag!r} must be True or False")
     seed_value = skill.validate_seed(seed)
     si = skill.to_si(omega)
     rng = np.random.default_rng(seed_value)

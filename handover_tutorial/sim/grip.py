@@ -83,10 +83,11 @@ def finger_position(
     Returns a float for a scalar load, else an array of the load's shape.
     """
     _check_law(slope, f_min, f_closed, f_open, pivot_load)
-    if isinstance(load, float | int) or np.ndim(load) == 0:  # (the isinstance first: np.ndim is slow per step)
-        value = f_min + slope * (float(load) - pivot_load)
+    if load.__class__ is float or np.ndim(load) == 0:  # (the class test first: np.ndim is slow per step)
+        load = _finite_load(load)
+        value = f_min + slope * (load - pivot_load)
         return min(max(value, f_open), f_closed)
-    return np.clip(f_min + slope * (np.asarray(load, dtype=float) - pivot_load), f_open, f_closed)
+    return np.clip(f_min + slope * (_finite_loads(load) - pivot_load), f_open, f_closed)
 
 
 def calibrate(
@@ -160,8 +161,9 @@ class FingerLaw:
     @classmethod
     def calibrated(cls, slope: float, weight: float = PAPER_WEIGHT, f_closed: float = F_CLOSED) -> FingerLaw:
         """The law with f_min and F_pivot from :func:`calibrate` for this weight (N) and slope (counts/N)."""
-        f_min, pivot_load = calibrate(weight, f_closed)
-        return cls(float(slope), float(weight), f_min, pivot_load, f_closed)
+        slope, weight = _real("slope", slope, "counts/N"), _real("weight", weight, "N")
+        f_min, pivot_load = calibrate(weight, _real("f_closed", f_closed, "counts"))
+        return cls(slope, weight, f_min, pivot_load, f_closed)
 
     def command(self, load: float) -> float:
         """Finger command in counts for the load F_l (N) the robot still carries (:func:`finger_position`)."""
@@ -190,13 +192,14 @@ def grip_force_chan(load, k: float, f_overload: float):
     load: F_l in N (scalar or array); k: the dimensionless slope (>= 0); f_overload: F_ovl in N (>= 0), the
     extra grip kept when the load is zero. Returns a float for a scalar load, else an array.
     """
-    if not (math.isfinite(k) and k >= 0):
+    k, f_overload = _real("k", k, "dimensionless"), _real("f_overload", f_overload, "N")
+    if not k >= 0:
         raise ValueError(f"k = {k} must be finite and >= 0")
-    if not (math.isfinite(f_overload) and f_overload >= 0):
+    if not f_overload >= 0:
         raise ValueError(f"f_overload = {f_overload} N must be finite and >= 0")
     if np.ndim(load) == 0:
-        return max(0.0, k * float(load) + f_overload)
-    return np.maximum(0.0, k * np.asarray(load, dtype=float) + f_overload)
+        return max(0.0, k * _finite_load(load) + f_overload)
+    return np.maximum(0.0, k * _finite_loads(load) + f_overload)
 
 
 def chan_release_load(k: float, f_overload: float) -> float:
@@ -250,6 +253,36 @@ class LowPass:
             raise ValueError(f"LowPass holds shape {self._y.shape}; got a sample of shape {x.shape}")
         self._y = self._y + self.alpha * (x - self._y)
         return self._y.copy()
+
+
+def _real(name: str, value, unit: str) -> float:
+    """A finite real number as a float, else ValueError naming it (True, a text, None and NaN are refused)."""
+    if isinstance(value, bool | str | bytes) or value is None:
+        raise ValueError(f"{name} = {value!r} must be a finite number ({unit})")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} must be a finite number ({unit})") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name} = {value!r} must be a finite number ({unit})")
+    return number
+
+
+def _finite_load(load) -> float:
+    """One load F_l in N as a float; a text, a switch or a non-finite load raises ValueError."""
+    if load.__class__ is float and math.isfinite(load):  # every control step comes here
+        return load
+    return _real("load", load, "N, the load the robot still carries")
+
+
+def _finite_loads(load) -> np.ndarray:
+    try:
+        loads = np.asarray(load, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"load = {load!r} must be numbers in N") from None
+    if not np.all(np.isfinite(loads)):
+        raise ValueError(f"load = {load!r} must be finite numbers in N")
+    return loads
 
 
 def _check_weight(weight: float) -> None:

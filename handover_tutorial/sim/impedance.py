@@ -98,6 +98,8 @@ def task_inertia(jacobian: np.ndarray, mass_matrix: np.ndarray, damping: float =
     jacobian, mass_matrix = _check_jacobian_mass(jacobian, mass_matrix)
     if not _finite_at_least(damping, 0.0):
         raise ValueError(f"damping = {damping!r} must be finite and >= 0")
+    if not (np.all(np.isfinite(jacobian)) and np.all(np.isfinite(mass_matrix))):
+        raise ValueError("jacobian and mass_matrix must be finite (one of them holds NaN or inf)")
     minv_jt = np.linalg.solve(mass_matrix, jacobian.T)
     return _inverse_spd(_regularised(jacobian @ minv_jt, damping))
 
@@ -120,6 +122,8 @@ def critical_damping(stiffness: np.ndarray, task_inertia: np.ndarray, zeta: floa
         )
     if not _finite_at_least(zeta, 0.0, strict=True):
         raise ValueError(f"zeta = {zeta!r} must be finite and > 0")
+    if not (np.all(np.isfinite(stiffness)) and np.all(np.isfinite(inertia))):
+        raise ValueError("stiffness and task_inertia must be finite (one of them holds NaN or inf)")
     try:
         chol = np.linalg.cholesky(0.5 * (inertia + inertia.T))
     except np.linalg.LinAlgError:
@@ -319,10 +323,12 @@ class ImpedanceController:
         self._p_trans = np.diag(stiffness)[:3].copy()
         self._p_rot = np.diag(stiffness)[3:].copy()
         self._isotropic_rot = bool(np.all(self._p_rot == self._p_rot[0]))
-        self.q_rest = None if q_rest is None else np.asarray(q_rest, dtype=float).copy()
-        self.k_null = np.asarray(k_null, dtype=float)
-        self.d_null = np.asarray(d_null, dtype=float)
-        self.torque_limits = None if torque_limits is None else np.asarray(torque_limits, dtype=float).copy()
+        self.q_rest = None if q_rest is None else _joint_values("q_rest", q_rest, "rad").copy()
+        n = None if self.q_rest is None else len(self.q_rest)
+        self.k_null = _joint_values("k_null", k_null, "Nm/rad", n, scalar=True, at_least=0.0)
+        self.d_null = _joint_values("d_null", d_null, "Nm s/rad", n, scalar=True, at_least=0.0)
+        self.torque_limits = (None if torque_limits is None
+                              else _joint_values("torque_limits", torque_limits, "Nm", n, at_least=0.0).copy())
         self._neg_limits = None if torque_limits is None else -self.torque_limits
         self.reset()
 
@@ -444,6 +450,24 @@ def _finite_at_least(value, low: float, *, strict: bool = False) -> bool:
     """True for a finite real number >= low (> low when strict); False for anything else (NaN, a text, None)."""
     number = as_real(value)
     return number is not None and math.isfinite(number) and (number > low if strict else number >= low)
+
+
+def _joint_values(name: str, value, unit: str, n: int | None = None, *, scalar: bool = False,
+                  at_least: float | None = None) -> np.ndarray:
+    """``value`` as a float array of one value per joint (n of them, when known; or one for all joints when
+    ``scalar``), finite and at least ``at_least``; else ValueError naming it and what is allowed."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        array = None
+    per_joint = f"{n} values" if n is not None else "one value per joint"
+    wanted = f"{per_joint} (or one for all)" if scalar else per_joint
+    if array is None or not (array.ndim == 1 and (n is None or len(array) == n) or scalar and array.ndim == 0):
+        raise ValueError(f"{name} = {value!r} must be {wanted}, in {unit}")
+    if not np.all(np.isfinite(array)) or (at_least is not None and np.any(array < at_least)):
+        bound = "" if at_least is None else f" and >= {at_least:g}"
+        raise ValueError(f"{name} = {value!r} must be finite{bound} ({unit})")
+    return array
 
 
 def _check_jacobian_mass(jacobian, mass_matrix) -> tuple[np.ndarray, np.ndarray]:
