@@ -11,12 +11,15 @@ The script of one approach, all along world +y (the hand frame's -x):
 
 1. The hand starts just beyond d_max from the bottle's grasp point and moves at the context speed s, aiming
    (x, z) at the lower half of the bottle with a small personal offset. Over the last 12 cm between the hand
-   and the bottle it brakes, as a reaching hand does before it touches: the speed at which it closes in on the
-   bottle falls to 15 % of s, and a bottle that the robot brings towards the hand is met by a hand that slows
-   down by as much (down to standing still: a person does not walk backwards), so the palm lands gently. The
-   distance is the hand's own, not its reference's: at 1 m/s the compliant arm trails its reference by several
-   centimetres, and a person who braked on the reference would strike the bottle (an impact that a 50 Hz
-   sensor reads as more than 1000 N/s).
+   and the bottle it brakes, as a reaching hand does before it touches: its reference closes in on the bottle
+   at 15 % of s, and a bottle that the robot brings towards the hand is met by a reference that slows down by
+   as much, down to standing still (a person does not walk backwards). A slow person's palm lands at that
+   15 %; from about 0.5 m/s on the robot still brings the bottle forward (at 0.3-0.45 m/s), the person's hand
+   has stopped (its compliant arm springs back a little, at up to 0.1 m/s), and the two meet at the speed of
+   the robot's hand (0.25-0.4 m/s at 0.5 and 1 m/s, seeds 0 and 1). The distance braked on is the hand's own,
+   not its reference's: while it brakes, the compliant arm carries the hand up to 2.5 cm ahead of its
+   reference at 1 m/s, so braking on the reference would come late (an earlier version of this person did,
+   and struck the bottle: an impact that a 50 Hz sensor read as 960-1250 N/s).
 2. When the palm touches the bottle, the person freezes their aim and the fingers close (0.3 m/s, pressing
    lightly); once they touch, the grip force ramps up over 0.1-0.2 s. Half way through that ramp the hand
    has wrapped the bottle (a power grasp): from then on it holds the bottle in a fixed constraint that slips

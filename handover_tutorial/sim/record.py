@@ -28,14 +28,17 @@ METRIC_UNITS = {
 class Metrics:
     """What the authors measured on the real robot (44 trials at 50 Hz, timing from |F| > 5 N).
 
-    All in SI units. For a failed episode the timing metrics may be NaN (no handover happened).
+    All in SI units. The timings are NaN when there is nothing to time (no contact, no release, a release before
+    the touch; :mod:`handover_tutorial.sim.metrics`). A drop or an unstable episode can still have finite
+    timings, read off its record as for a success (a bottle knocked out of the hand has a handover time of a
+    few milliseconds); the rater scores failures by their outcome alone.
     """
 
-    handover_time: float  # s, from first contact (|F_human| > 5 N) until the robot has let go
+    handover_time: float  # s, from contact start (the stretch above 5 N that holds the force peak) to the release
     peak_force: float  # N, peak magnitude of the interaction force measured at the wrist
     peak_torque: float  # Nm, peak magnitude of the interaction torque at the wrist
     peak_force_rate: float  # N/s, peak of d|F|/dt (the paper's "jerk")
-    time_to_peak_force: float  # s, from first contact to the force peak
+    time_to_peak_force: float  # s, from contact start to the force peak
     outcome: str  # one of OUTCOMES
     #: m, how far the bottle slid in the robot's fingers from the person's first touch until their grip had built
     #: (sim.metrics.premature_slip). Not one of the paper's metrics: only a rater who minds it uses it. NaN when
