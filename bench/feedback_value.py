@@ -94,6 +94,14 @@ def evaluate(train: list[dict], test: list[dict], rater: SimulatedRater, setting
     return _correlation(predicted, truth), r_given_s, {"ratings": len(ratings[0]), "preferences": len(preferences)}
 
 
+def _fisher_interval(r: float, n: int) -> tuple[float, float]:
+    """The 95% interval of a correlation r of n pairs (Fisher's z: atanh r ± 1.96 / √(n − 3))."""
+    if n <= 3 or not -1.0 < r < 1.0:
+        return float("nan"), float("nan")
+    half = 1.959963984540054 / np.sqrt(n - 3)
+    return float(np.tanh(np.arctanh(r) - half)), float(np.tanh(np.arctanh(r) + half))
+
+
 def main() -> dict:
     parser = parser_for(__doc__)
     parser.add_argument("--test", type=whole_number(3, 10000), default=100, help="held-out episodes (default 100)")
@@ -162,6 +170,29 @@ def main() -> dict:
         print(row, flush=True)
     mix, each = figures["raters"]["paper's mix"], figures["raters"]["noisy rating of each"]
     exact = figures["raters"]["exact rating of each"]
+    # The repeats are paired (the same episodes in the same order and rater seeds for every kind of feedback),
+    # so a kind's gain over the paper's mix is read from its per-repeat differences, with their standard error.
+    figures["paired_gain_over_mix"] = {}
+    for name, other in (("noisy rating of each", each), ("exact rating of each", exact)):
+        gains = {}
+        for size in SIZES:
+            key = str(size)
+            diff = np.array(other[key]["r_given_speed_per_repeat"]) - np.array(mix[key]["r_given_speed_per_repeat"])
+            se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+            gains[key] = {"mean": float(diff.mean()), "standard_error": se}
+            print(f"E = {size}: r given s, {name} − paper's mix = {diff.mean():+.3f} ± {se:.3f} (standard error "
+                  f"over {len(diff)} paired repeats)")
+        figures["paired_gain_over_mix"][name] = gains
+    if max(SIZES) == len(pool_):
+        print(f"(at E = {max(SIZES)} every repeat fits all {len(pool_)} training episodes; only the order and the "
+              "answers' noise differ)")
+    # A correlation of n pairs carries a sampling error: Fisher's z gives its 95% interval.
+    figures["retest_interval95"] = {}
+    for label, value in (("skin", retest), ("rigid hand", retest_rigid)):
+        low, high = _fisher_interval(value, len(test))
+        figures["retest_interval95"][label] = [low, high]
+        print(f"retest r given s with the {label}: {value:.2f}, 95% interval {low:.2f} to {high:.2f} "
+              f"({len(test)} pairs)")
     for size in SIZES:
         key = str(size)
         base = mix[key]["r_given_speed"]

@@ -1,11 +1,13 @@
 """How the simulated rater scores the paper's initial policy on our simulator (chapter 5).
 
-The authors' person rated the hand-tuned initial policy about 6.8 on average (Sec. 4.2); the rater's one scale
-constant (``RaterTaste.sensitivity``) is set so that ours does the same. This draws episodes from the initial
-policy π(ω|s) over contexts s ~ U(0.1, 1.0), runs them in the simulator and prints the mean true quality overall
-and per speed band, with the outcomes; then the mean under the taste of the "firm" rater, who also minds
-premature slip (``FIRM_TASTE``), whose own scale constant is set the same way. Writes
-bench/results/rater_calibration.json.
+The paper's GP put the expected latent reward of the hand-tuned initial policy at about 6.8, from its person's
+feedback (Sec. 4.2); the rater's one scale constant (``RaterTaste.sensitivity``) is set so that our initial
+policy's mean true quality is about that. This draws episodes from the initial policy π(ω|s) over contexts
+s ~ U(0.1, 1.0), runs them in the simulator and prints the mean true quality overall, with its standard error
+(the quality varies from one episode to the next with the speed, the parameters drawn and the person: 120
+episodes read the mean to about ±0.1), and per speed band, with the outcomes; then the mean under the taste of
+the "firm" rater, who also minds premature slip (``FIRM_TASTE``), whose own scale constant is set the same way.
+Writes bench/results/rater_calibration.json.
 
 Run: ``.venv/bin/python bench/rater_calibration.py [--episodes N] [--seed S]``.
 """
@@ -58,14 +60,17 @@ def main() -> dict:
         "episodes": args.episodes,
         "sensitivity": RaterTaste().sensitivity,
         "mean_true_quality": float(qualities.mean()),
+        "standard_error": float(qualities.std(ddof=1) / np.sqrt(len(qualities))) if len(qualities) > 1 else None,
         "paper_initial_reward": PAPER_INITIAL_REWARD,
         "ours_over_paper": float(qualities.mean() / PAPER_INITIAL_REWARD),
         "by_speed": bands,
         "outcomes": dict(Counter(outcomes)),
         "firm": {"sensitivity": FIRM_TASTE.sensitivity, "mean_true_quality": float(firm.mean())},
     }
-    print(f"initial policy, {args.episodes} episodes: mean true quality {figures['mean_true_quality']:.2f} "
-          f"(paper's rater: {PAPER_INITIAL_REWARD}; ratio {figures['ours_over_paper']:.2f})")
+    error = figures["standard_error"]
+    spread = "" if error is None else f" ± {error:.2f} (standard error)"
+    print(f"initial policy, {args.episodes} episodes: mean true quality {figures['mean_true_quality']:.2f}{spread} "
+          f"(the paper's GP estimate: {PAPER_INITIAL_REWARD}; ratio {figures['ours_over_paper']:.2f})")
     for band, value in bands.items():
         print(f"  {band:<12} " + ("-  (no episode at these speeds)" if value is None else f"{value:.2f}"))
     print(f"  outcomes: {figures['outcomes']}")
