@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= runs/paper
 
-.PHONY: install run test test-lowest lint lab student book bench episode clean
+.PHONY: install run test test-lowest lint lab student book bench figures episode clean
 
 install: $(VENV)/.installed
 
@@ -70,6 +70,39 @@ bench: install
 	OMP_NUM_THREADS=1 $(PY) bench/feedback_value.py
 	OMP_NUM_THREADS=1 $(PY) bench/person_spread.py
 	OMP_NUM_THREADS=1 $(PY) bench/premature_slip.py
+
+# Every run and benchmark whose figures the README quotes, one after another (about three hours on two cores).
+# Each run keeps its trials in runs/<name>/ as it goes: after an interruption the same command goes on from
+# the trials finished there (--resume).
+LEARN := $(PY) -m handover_tutorial learn --workers 2 --resume
+figures: install
+	$(LEARN) --out runs/paper
+	$(LEARN) --seed 5 --out runs/seed5
+	$(LEARN) --seed 100 --out runs/seed100
+	$(LEARN) --trials 20 --out runs/trials20
+	$(LEARN) --initial-std authors --trials 20 --out runs/authors20
+	$(LEARN) --initial-std authors --out runs/authors
+	$(LEARN) --artificial-rewards sample --trials 20 --out runs/sample20
+	$(LEARN) --artificial-rewards sample --out runs/sample
+	$(LEARN) --initial-std authors --artificial-rewards sample --out runs/authors_sample
+	$(LEARN) --rater exact --out runs/exact
+	$(LEARN) --epsilon 1.5 --out runs/epsilon1.5
+	$(LEARN) --rater exact --epsilon 1.5 --out runs/exact_epsilon1.5
+	$(LEARN) --person average --out runs/average
+	$(LEARN) --rater exact --person average --out runs/exact_average
+	$(LEARN) --rater exact --person average --seed 5 --out runs/exact_average_seed5
+	$(LEARN) --rater exact --person average --trials 10 --seed 10 --out runs/exact_average_seed10
+	$(LEARN) --implied-preferences --out runs/implied
+	$(LEARN) --trials 10 --samples 2000 --out runs/samples2000
+	$(LEARN) --trials 10 --updates 20 --out runs/updates20
+	$(LEARN) --rater firm --out runs/firm
+	$(LEARN) --rater firm --seed 5 --out runs/firm_seed5
+	$(MAKE) bench
+	$(PY) bench/length_scales.py runs/trials20/summary.json
+	$(PY) bench/length_scales.py runs/authors20/summary.json --name length_scales_authors
+	$(PY) bench/length_scales.py runs/sample20/summary.json --name length_scales_sample
+	$(PY) bench/failures.py runs/trials20
+	$(PY) bench/failures.py runs/sample20 runs/authors20 --name failures_other
 
 clean:
 	rm -rf build runs .pytest_cache

@@ -280,3 +280,29 @@ def test_the_readmes_python_example_runs_as_a_script(tmp_path):
     assert "expected latent reward" in ran.stdout and "trials that reached about 8" in ran.stdout
     summary = json.loads((tmp_path / "runs" / "quick" / "trial_seed1.json").read_text(encoding="utf-8"))
     assert len(summary["result"]["updates"]) == 2
+
+
+def _make_recipe(target: str) -> str:
+    """The recipe lines of one Makefile target, as ``make -n`` would print them before expansion."""
+    lines = (ROOT / "Makefile").read_text(encoding="utf-8").splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(f"{target}:"))
+    recipe = []
+    for line in lines[start + 1:]:
+        if not line.startswith("\t"):
+            break
+        recipe.append(line.strip())
+    return "\n".join(recipe)
+
+
+def test_make_figures_runs_every_benchmark_and_run_folder_that_the_readme_quotes():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    figures, bench = _make_recipe("figures"), _make_recipe("bench")
+    assert "$(MAKE) bench" in figures
+    scripts = set(re.findall(r"bench/(\w+)\.py", readme)) - {"results_file"}
+    missing = sorted(s for s in scripts if f"bench/{s}.py" not in bench + figures)
+    assert not missing, f"the README quotes bench scripts that neither `make bench` nor `make figures` runs: {missing}"
+    # runs/paper is also `make run`'s; runs/quick is the "From Python" example's folder, not a source of figures.
+    folders = set(re.findall(r"runs/(\w+)", readme)) - {"paper", "quick"}
+    produced = set(re.findall(r"--out runs/([\w.]+)", figures))
+    assert folders <= produced, f"the README reads runs/{sorted(folders - produced)}, which `make figures` never writes"
+    assert len(re.findall(r"^\$\(LEARN\)", figures, flags=re.MULTILINE)) == len(produced)  # one folder per run
