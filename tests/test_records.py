@@ -127,7 +127,7 @@ def test_to_gp_data_wants_the_rows_in_an_order():
 
 
 def test_implied_preferences_refuse_a_bare_rating_and_a_number():
-    with pytest.raises(ValueError, match=r"ratings = Rating\(episode_id=1, value=5\) is one record"):
+    with pytest.raises(ValueError, match=r"ratings = Rating\(episode_id=1, value=5\) is one record; give a list"):
         implied_preferences_from_ratings(Rating(1, 5))
     with pytest.raises(ValueError, match="ratings = 5 must be a list of Rating records"):
         implied_preferences_from_ratings(5)

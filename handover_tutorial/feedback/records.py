@@ -141,6 +141,17 @@ def is_record(obj: object) -> bool:
     return type(obj) in _KIND_OF
 
 
+def list_of_records(value, name: str, what: str = "feedback records") -> list:
+    """``value``, a list (or other iterable) of records, as a list; a bare record or something that is not
+    iterable raises ValueError naming ``name`` (the items themselves are the caller's to check)."""
+    if is_record(value):
+        raise ValueError(f"{name} = {value!r} is one record; give a list of them, e.g. [record]")
+    try:
+        return list(value)
+    except TypeError:
+        raise ValueError(f"{name} = {value!r} must be a list of {what}") from None
+
+
 def record_to_dict(record: Record) -> dict:
     """A JSON-ready dict with a "kind" field, e.g. ``{"kind": "rating", "episode_id": 3, "value": 8}``."""
     if not is_record(record):
@@ -177,12 +188,7 @@ def implied_preferences_from_ratings(ratings: Sequence[Rating], *, min_gap: int 
     """
     if isinstance(min_gap, bool) or not isinstance(min_gap, numbers.Integral) or min_gap < 1:
         raise ValueError(f"min_gap = {min_gap!r} must be an integer >= 1 (two equal ratings imply no preference)")
-    if is_record(ratings):
-        raise ValueError(f"ratings = {ratings!r} is one record; give a list of ratings, e.g. [rating]")
-    try:
-        ratings = list(ratings)
-    except TypeError:
-        raise ValueError(f"ratings = {ratings!r} must be a list of Rating records") from None
+    ratings = list_of_records(ratings, "ratings", "Rating records")
     for r in ratings:
         if not isinstance(r, Rating):
             raise ValueError(f"{r!r} is not a Rating; implied preferences come from ratings only")

@@ -37,7 +37,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from handover_tutorial import params
-from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, is_record, to_gp_data
+from handover_tutorial.feedback.records import Preference, Rating, Same, Skip, list_of_records, to_gp_data
 from handover_tutorial.learn.creps import creps_update
 from handover_tutorial.learn.gp import RATING_SCALE_MIDDLE, LatentRewardGP
 from handover_tutorial.learn.policy import LinearGaussianPolicy
@@ -301,12 +301,7 @@ class LearningLoop:
     def add_feedback(self, records: Iterable[Rating | Preference | Same | Skip]) -> None:
         """Feedback about episodes already recorded (ratings, preferences, "about the same", skips): a list of
         records, all kept or, when one is wrong, none (ValueError naming it)."""
-        if is_record(records):
-            raise ValueError(f"records = {records!r} is one record; give a list of them, e.g. [record]")
-        try:
-            records = list(records)
-        except TypeError:
-            raise ValueError(f"records = {records!r} must be a list of feedback records") from None
+        records = list_of_records(records, "records")
         for record in records:
             ids = _ids_of(record)
             for episode_id in ids:
