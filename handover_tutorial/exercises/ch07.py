@@ -126,6 +126,7 @@ def _ridge_hint(a, A, contexts, omegas, weights, ridge: float, a_ref, A_ref) -> 
          ". Hint: your ridge shrinks the offset a too (it is added to the column of ones as well); it acts on the "
          "gain A only, so that a = ω̄ − A s̄ stays unshrunk"),
     )
+
     def close(x, y) -> bool:
         return np.allclose(x, y, rtol=1e-6, atol=1e-8)
 

@@ -83,7 +83,7 @@ def finger_position(
     Returns a float for a scalar load, else an array of the load's shape.
     """
     _check_law(slope, f_min, f_closed, f_open, pivot_load)
-    if load.__class__ is float or np.ndim(load) == 0:  # (the class test first: np.ndim is slow per step)
+    if isinstance(load, float | int) or np.ndim(load) == 0:  # (the isinstance first: np.ndim is slow per step)
         load = _finite_load(load)
         value = f_min + slope * (load - pivot_load)
         return min(max(value, f_open), f_closed)
@@ -270,8 +270,8 @@ def _real(name: str, value, unit: str) -> float:
 
 def _finite_load(load) -> float:
     """One load F_l in N as a float; a text, a switch or a non-finite load raises ValueError."""
-    if load.__class__ is float and math.isfinite(load):  # every control step comes here
-        return load
+    if isinstance(load, float) and math.isfinite(load):  # every control step comes here
+        return float(load)
     return _real("load", load, "N, the load the robot still carries")
 
 
