@@ -8,12 +8,17 @@ import numpy as np
 import pytest
 
 from handover_tutorial import params
+from handover_tutorial.sim import episode as episode_module
 from handover_tutorial.sim import human, run_episode
 from handover_tutorial.sim.episode import CONTACT_STOP
 from handover_tutorial.sim.fidelity import FAILURES
+from handover_tutorial.sim.grip import FingerLaw
+from handover_tutorial.sim.hand import counts_to_position
 from handover_tutorial.sim.human import SLOW_DISTANCE, Person
 from handover_tutorial.sim.metrics import premature_slip
 from handover_tutorial.sim.record import OUTCOMES, Episode
+from handover_tutorial.sim.scene import BOTTLE_WEIGHT, ArmControl, Scene, static_hold
+from handover_tutorial.sim.world import World
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +103,23 @@ def test_a_successful_episode_ends_with_the_person_holding_the_bottle_away_from_
 def test_bad_inputs_raise_value_error_naming_the_value(kwargs, value):
     with pytest.raises(ValueError, match=value):
         run_episode(**kwargs)
+
+
+@pytest.mark.xfail(strict=True, reason="known defect: episodes start the finger slide 7 mm inside the bottle "
+                   "(sim.episode.FINGER_START); mending it moves every figure, see the README")
+def test_the_minimal_grip_holds_the_bottle_still_from_the_episodes_start():
+    # An episode's start: the hold command of the minimal grip (slope 0) with the finger where episodes put it.
+    # The bottle should stay where it is in the hand until the person comes, as it does for any slope from 0.1.
+    law = FingerLaw.calibrated(0.0, weight=BOTTLE_WEIGHT)
+    counts = law.command(BOTTLE_WEIGHT)
+    with World() as world:
+        scene = Scene(world, visuals=False)
+        control = ArmControl(scene, (275.0, 450.0, 275.0), 2.75, law.f_min, counts_to_position(counts, law.f_min))
+        scene.robot.reset(scene.q_home, [episode_module.FINGER_START])
+        start = scene.bottle_pose()[0] - scene.robot.kinematics()[0]
+        static_hold(scene, control, 0.35, counts)
+        moved = np.linalg.norm(scene.bottle_pose()[0] - scene.robot.kinematics()[0] - start)
+    assert moved < 1e-3, f"the bottle moved {moved * 1000:.1f} mm in the hand"
 
 
 @pytest.mark.parametrize("seed", [3, 4])

@@ -49,6 +49,14 @@ p = import_pybullet()
 WRIST_CUTOFF = 15.0
 #: Settling time of the static hold before the person appears (s), and the part of it averaged for the hold.
 SETTLE_TIME = 0.2
+#: Where each episode starts the robot's finger slide. A known defect, not yet mended (README, "A known defect of
+#: the minimal grip"): this is where the finger drive aims at the hold, 7 mm past the bottle's face, and not the
+#: face itself (``hand.CONTACT_POSITION``). PyBullet pushes finger and bottle apart in the first steps; a finger
+#: slope of 0.1 counts/N or more takes that jolt, but the minimal grip (slope 0) lets the bottle slide about a
+#: centimetre in the hand before the person arrives. Mending it moves the last bits of every episode, so every
+#: quoted figure has to be measured again with it (``make figures``); tests/test_episode.py keeps the defect in
+#: sight with a test that is expected to fail until then.
+FINGER_START = HOLD_POSITION
 HOLD_AVERAGE = 0.05
 #: The person starts this far beyond d_max from the bottle (m), so the first frames see them outside d_max.
 START_MARGIN = 0.05
@@ -177,7 +185,7 @@ def _simulate(
         law.f_min,
         counts_to_position(hold_counts, law.f_min),
     )
-    robot.reset(scene.q_home, [HOLD_POSITION])
+    robot.reset(scene.q_home, [FINGER_START])
 
     # The static hold: settle, then learn what the wrist reads while nobody touches the bottle.
     readings = static_hold(scene, control, SETTLE_TIME, hold_counts)
