@@ -441,10 +441,10 @@ def run_experiment(
     paper's by default).
     executor: any concurrent.futures.Executor (a process pool, or a cluster's) to run the trials in parallel.
     Each trial is submitted as one picklable call that writes its own files to ``out_dir`` (made absolute here),
-    so the executor's workers must see the same file system. When a trial raises, the trials not yet started
-    are cancelled, the running ones are waited for (their files are written while the folder is still held),
-    and the error is raised with a note naming the trial's seed and, where it came from an episode, the
-    episode's id and seed.
+    so the executor's workers must see the same file system. When a trial raises, or a Ctrl-C comes (a
+    notebook's stop button), the trials not yet started are cancelled, the running ones are waited for (their
+    files are written while the folder is still held), and the error (or the KeyboardInterrupt) is raised, an
+    error with a note naming the trial's seed and, where it came from an episode, the episode's id and seed.
     runner(episode_id, context, omega, seed) -> {"speed", "metrics"}: the simulated handover by default.
     rater: one of :data:`~handover_tutorial.feedback.rater.RATER_KINDS`. evaluation_episodes: when > 0, the
     initial policy and each trial's learned policy are measured on that many unrated episodes

@@ -202,3 +202,12 @@ def test_noise_from_a_fixed_generator_of_its_own_is_named():
         contexts = observed[rng.integers(len(observed), size=n)]
         return contexts, policy.clip(_unclipped(policy, contexts, np.random.default_rng(0)))
     _fails(fixed_noise, "same draws of ω around a + A s", "rng argument")
+
+
+def test_an_answer_written_for_the_handover_s_seven_parameters_is_told_the_check_s_dimension():
+    def seven(policy, observed_contexts, n, rng):
+        contexts = observed_contexts[rng.integers(len(observed_contexts), size=n)]
+        noise = rng.standard_normal((n, 7))  # the handover's 7, not policy.dim_omega
+        return contexts, policy.clip(policy.mean(contexts) + noise @ np.linalg.cholesky(policy.Sigma).T)
+
+    _fails(seven, "raised ValueError", "this check's policy has 3 parameters, policy.dim_omega, not the handover's 7")

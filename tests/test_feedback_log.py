@@ -131,6 +131,28 @@ def test_torn_last_line_is_recovered_and_the_log_stays_usable(tmp_path):
     assert list(FeedbackLog(path).feedback)[-1] == Rating(1, 8)
 
 
+def test_zero_bytes_that_a_power_cut_left_at_the_end_are_cut_like_a_torn_line(tmp_path):
+    path = tmp_path / "log.jsonl"
+    log = FeedbackLog(path)
+    _fill(log)
+    log.append(Rating(0, 5))
+    complete = path.read_bytes()
+    with open(path, "ab") as f:
+        f.write(b"\x00" * 8)  # the file's new size reached the disk, its data did not
+
+    recovered = FeedbackLog(path)
+    assert recovered.recovered_torn_line is True
+    assert path.read_bytes() == complete
+    assert list(recovered.feedback) == [Rating(0, 5)] and len(recovered.episodes) == 3
+    # Zero bytes in the middle of the log are damage, not a torn end: named by their line, the file left alone.
+    with open(path, "ab") as f:
+        f.write(b"\x00" * 8 + b"\n" + json.dumps({"kind": "rating", "episode_id": 1, "value": 4}).encode() + b"\n")
+    damaged = path.read_bytes()
+    with pytest.raises(ValueError, match="line 5 is corrupt"):
+        FeedbackLog(path)
+    assert path.read_bytes() == damaged
+
+
 def _files_only_open_for_reading(monkeypatch):
     """The log's module sees every file as read-only (as for a user without write permission; chmod alone does
     not stop root)."""

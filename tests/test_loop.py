@@ -1,6 +1,7 @@
 """The learning loop of the paper's Table 1 on a toy contextual problem, without a simulator."""
 
 import re
+import signal
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from functools import partial
@@ -162,6 +163,34 @@ def test_a_trial_failing_on_an_executor_cancels_the_rest_and_leaves_none_running
     assert started <= {10, 11}  # at most the trial the worker had already taken ran on
     assert any(re.match(r"the trial of seed 10 failed; [34] trial\(s\) not yet started were cancelled", note)
                for note in caught.value.__notes__), caught.value.__notes__
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_kill"), reason="needs POSIX signals")
+def test_a_ctrl_c_on_an_executor_waits_for_the_running_trial_and_starts_no_other():
+    import threading
+    import time
+
+    started, finished = [], []
+    lock = threading.Lock()
+
+    def trial(seed):
+        with lock:
+            started.append(seed)
+        if seed == 20:
+            time.sleep(0.2)  # all three submitted: run_trials waits for them
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)  # a Ctrl-C, this trial still running
+        time.sleep(0.5)
+        with lock:
+            finished.append(seed)
+        return seed
+
+    with ThreadPoolExecutor(1) as pool:
+        with pytest.raises(KeyboardInterrupt):
+            run_trials(trial, [20, 21, 22], executor=pool)
+        # The interrupt goes on only once the running trial is done (its files are written while the caller still
+        # holds its folder), and the trials not yet started never start.
+        assert finished == [20], (started, finished)
+    assert started == [20]
 
 
 def test_trial_seeds_must_be_integers_and_a_numpy_seed_gives_a_json_result():

@@ -226,6 +226,18 @@ def test_finishes_after_the_last_episode(chain):
         panel.submit(rating=5)
 
 
+def test_a_panel_shown_again_after_it_finished_has_its_buttons_back(chain):
+    chain, panel = chain
+    for v in ("3", "5", "8", "10"):
+        button(panel, v).click()
+    assert panel.finished and panel.answer_box.layout.display == "none"
+    chain.n_episodes = 5
+    panel.show(chain.view(4))
+    assert not panel.finished and panel.answer_box.layout.display is None
+    button(panel, "7").click()
+    assert [r.value for r in FeedbackLog(chain.log.path).feedback] == [3, 5, 8, 10, 7]
+
+
 def test_a_failing_next_episode_keeps_the_answer_and_shows_the_error(tmp_path):
     log = FeedbackLog(tmp_path / "feedback.jsonl")
     chain = Chain(log)

@@ -49,10 +49,18 @@ def _beyond_margin(z: np.ndarray) -> tuple[int, ...] | None:
 
 
 def _draw(student: Callable, policy, observed, n: int, rng: np.random.Generator, label: str):
-    result = call_student(student, policy, observed, n, rng, what="artificial_samples")
-    contexts, omegas = unpack(result, 2, "artificial_samples (contexts, omegas)")
-    contexts = assert_shape(contexts, (n, observed.shape[1]), f"{label}: the contexts")
-    omegas = assert_shape(omegas, (n, policy.dim_omega), f"{label}: the parameters ω")
+    # The check's policies have fewer parameters than the handover's 7: an answer written for 7 fails here.
+    sized = (f" (this check's policy has {policy.dim_omega} parameters, policy.dim_omega, not the handover's 7: "
+             "size the draws with policy.dim_omega)")
+    try:
+        result = call_student(student, policy, observed, n, rng, what="artificial_samples")
+        contexts, omegas = unpack(result, 2, "artificial_samples (contexts, omegas)")
+        contexts = assert_shape(contexts, (n, observed.shape[1]), f"{label}: the contexts")
+        omegas = assert_shape(omegas, (n, policy.dim_omega), f"{label}: the parameters ω")
+    except AssertionError as error:
+        if policy.dim_omega != 7 and ("raised" in str(error) or "got shape" in str(error)):
+            raise AssertionError(f"{error}{sized}") from None
+        raise
     if not (np.all(np.isfinite(contexts)) and np.all(np.isfinite(omegas))):
         raise AssertionError(f"{label}: the samples contain NaN or inf")
     return contexts, omegas

@@ -3,7 +3,8 @@
 Chapter 5 ("Feedback") introduces it and chapter 9 ("Rate it yourself") relies on it: every click of the
 rating widget becomes one line, written with a single ``write`` call and ``fsync``-ed before the call returns,
 so a crashed kernel loses at most the line being written. On reopening, a torn last line (the bytes of an
-interrupted write, without its newline) is cut away and everything before it is kept; a log that may only be
+interrupted write, without its newline, or the zero bytes that some file systems leave at the end of a file after
+a power cut) is cut away and everything before it is kept; a log that may only be
 read is read without that line and left as it is. A damaged line anywhere else is an error that names its line
 number, because silently dropping an answer would bias the learning. Blank lines carry nothing and are skipped.
 
@@ -284,9 +285,11 @@ class FeedbackLog:
                     f"{self.path}: line {number} is corrupt ({exc}); the log was left as it is"
                 ) from None
         if tail and torn:
-            # Only what this log writes is cut: the start of one JSON object. Anything else means the file is
-            # not a feedback log (notes, a list, another program's file), and it is left as it is.
-            if not tail.lstrip().startswith(b"{"):
+            # Only what this log writes is cut: the start of one JSON object, or the zero bytes that a file
+            # system can leave at the end of a file after a power cut (its size was written, its data not).
+            # Anything else means the file is not a feedback log (notes, a list, another program's file), and it
+            # is left as it is.
+            if not (tail.lstrip().startswith(b"{") or not tail.strip(b"\x00")):
                 shown = tail[:40].decode("utf-8", "replace")
                 raise ValueError(f"{self.path} is not a feedback log: its last line {shown!r} is not an entry "
                                  "(nor the start of one); the file was left as it is")

@@ -334,6 +334,7 @@ class RatingPanel:
         self.view = view
         self.finished = False
         self.closed_reason = None
+        self.answer_box.layout.display = None  # finish() hid the buttons: a panel shown again answers again
         title = f"<b>episode {view.episode_id}</b>"
         self.replay_caption.value = (f"<small>replay of episode {view.episode_id}"
                                      + (f", hand speed {float(view.context):.2f} m/s" if view.context is not None

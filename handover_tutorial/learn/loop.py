@@ -527,7 +527,8 @@ def run_trials(
 
     When a trial raises, the trials not yet started are cancelled and the running ones are waited for (so that
     none of them still writes after this returns); then the error of the first failed trial, in the order of
-    ``seeds``, is raised with a note that names its seed.
+    ``seeds``, is raised with a note that names its seed. A Ctrl-C (a notebook's stop button) does the same:
+    the running trials finish, and then the KeyboardInterrupt goes on; a second one stops the waiting.
     """
     seeds = [params.validate_seed(s, "a trial's seed") for s in seeds]
     if executor is None:
@@ -539,10 +540,19 @@ def run_trials(
                 error.add_note(f"the trial of seed {s} failed")
                 raise
         return results
-    futures = [executor.submit(trial, s) for s in seeds]
+    futures = []
     try:
+        for s in seeds:
+            futures.append(executor.submit(trial, s))
         wait(futures, return_when=FIRST_EXCEPTION)
-    finally:  # also on a KeyboardInterrupt here: nothing more is started
+    except BaseException:
+        # A Ctrl-C: nothing more starts, and the trials that did finish before this goes on, so that none still
+        # writes once the caller has let go of its folder (a process pool's next trial has already started).
+        for future in futures:
+            future.cancel()
+        wait(futures)
+        raise
+    finally:
         for future in futures:
             future.cancel()
     # exception() waits for a trial that is still running: those that had started when one failed finish.
