@@ -71,7 +71,7 @@ bench: install
 	OMP_NUM_THREADS=1 $(PY) bench/person_spread.py
 	OMP_NUM_THREADS=1 $(PY) bench/premature_slip.py
 
-# Every run and benchmark whose figures the README quotes, one after another (about three hours on two cores).
+# Every run and benchmark whose figures the README quotes, one after another (two to three hours on two cores).
 # Each run keeps its trials in runs/<name>/ as it goes: after an interruption the same command goes on from
 # the trials finished there (--resume).
 LEARN := $(PY) -m handover_tutorial learn --workers 2 --resume

@@ -842,10 +842,10 @@ def example_handovers(summary: dict, static_speed: float = 0.15, dynamic_speed: 
     learned_A = np.asarray(summary["learned_A"])
     person = person_of_kind(summary["settings"].get("person", "varied"))
     examples = {}
+    n = len(summary.get("trials", ()))
+    learned = "learned" if n <= 1 else f"learned (mean of {n} trials)"
     for label, speed in (("static", static_speed), ("dynamic", dynamic_speed)):
         examples[f"initial, {label}"] = run_episode(P.INITIAL_MEAN, speed, seed=seed, person=person)
         omega = P.clip_to_bounds(learned_a + learned_A * speed)
-        n = len(summary.get("trials", ()))
-        learned = "learned" if n <= 1 else f"learned (mean of {n} trials)"
         examples[f"{learned}, {label}"] = run_episode(omega, speed, seed=seed, person=person)
     return examples

@@ -145,7 +145,8 @@ def list_of_records(value, name: str, what: str = "feedback records") -> list:
     """``value``, a list (or other iterable) of records, as a list; a bare record or something that is not
     iterable raises ValueError naming ``name`` (the items themselves are the caller's to check)."""
     if is_record(value):
-        raise ValueError(f"{name} = {value!r} is one record; give a list of them, e.g. [record]")
+        raise ValueError(f"{name} = {value!r} is one record; give a list of them, e.g. [record] ({name} must be a "
+                         f"list of {what})")
     try:
         return list(value)
     except TypeError:
@@ -220,8 +221,7 @@ def to_gp_data(
     """
     if not isinstance(implied_preferences, bool | np.bool_):
         raise ValueError(f"implied_preferences = {implied_preferences!r} must be True or False")
-    if is_record(records) or records is None:
-        raise ValueError(f"records = {records!r} must be a list of feedback records")
+    records = list_of_records(records, "records")
     if isinstance(episode_ids, Set | Mapping):
         raise ValueError(f"episode_ids = {episode_ids!r} has no order; give a list, whose order is that of the GP's "
                          "input rows")
@@ -233,10 +233,6 @@ def to_gp_data(
     if len(row) != len(ids):
         duplicates = sorted({i for i in ids if ids.count(i) > 1})
         raise ValueError(f"episode_ids must be distinct; repeated: {duplicates}")
-    try:
-        records = list(records)
-    except TypeError:
-        raise ValueError(f"records = {records!r} must be a list of feedback records") from None
     for r in records:
         if not is_record(r):
             raise ValueError(_not_a_record(r))

@@ -552,9 +552,8 @@ def run_trials(
             future.cancel()
         wait(futures)
         raise
-    finally:
-        for future in futures:
-            future.cancel()
+    for future in futures:  # after a failed trial: nothing more starts
+        future.cancel()
     # exception() waits for a trial that is still running: those that had started when one failed finish.
     failed = [k for k, f in enumerate(futures) if not f.cancelled() and f.exception() is not None]
     if failed:
